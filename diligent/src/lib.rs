@@ -1,0 +1,38 @@
+//! The DiLiGenT folder layout, the data type every part of the rig passes around, and the
+//! benchmark's evaluation protocol.
+//!
+//! A photometric-stereo *stack* is q frames of one scene under q known lights, plus an object
+//! mask. On disk it is a DiLiGenT folder: `filenames.txt`, `light_directions.txt`,
+//! `light_intensities.txt`, `mask.png` and the frames as 16-bit PNG, optionally `Normal_gt.npy`.
+//! The renderer writes such folders, the daemon stores every capture as one and reads any of
+//! them back, so every tool of the field can read what the rig produces.
+//!
+//! Frame convention (shared by the whole workspace): x to the right (image column), y up
+//! (against the image row), z toward the camera; light directions point from the surface to
+//! the light.
+//!
+//! # Layout
+//! - [`stack`]: [`Stack`], the in-memory stack (frames, lights, intensities, mask, dark frame).
+//! - [`folder`]: reading and writing a stack as a DiLiGenT folder.
+//! - [`lightfile`]: the text files (`light_directions.txt`, `light_intensities.txt`,
+//!   `filenames.txt`) and Relight's `.lp` files.
+//! - [`png`]: 16-bit frames, masks and 8-bit normal-map views.
+//! - [`npy`]: float32 H x W x 3 normal maps as `.npy` (C or Fortran order on reading).
+//! - [`metrics`]: per-pixel angular error and the summary figures DiLiGenT reports.
+//! - [`error`]: [`Error`], what can go wrong reading or writing.
+
+pub mod error;
+pub mod folder;
+pub mod lightfile;
+pub mod metrics;
+pub mod npy;
+pub mod png;
+pub mod stack;
+
+pub use error::Error;
+pub use folder::{read_folder, write_folder};
+pub use metrics::{ErrorStats, angular_error_map};
+pub use stack::{NormalMap, Stack};
+
+/// Result type of this crate.
+pub type Result<T> = std::result::Result<T, Error>;

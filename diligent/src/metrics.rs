@@ -1,0 +1,129 @@
+//! The evaluation protocol of DiLiGenT: the angle between estimated and true normal at each
+//! object pixel, summarised by its mean (the benchmark's figure), median and the fractions
+//! under 10 and 20 degrees.
+
+use ndarray::{Array2, Array3};
+
+use crate::{Error, Result};
+
+/// Per-pixel angular error in degrees between `pred` and `gt` (both H x W x 3; vectors are
+/// normalised here, a zero prediction counts as 90 degrees), 0 outside `mask`.
+pub fn angular_error_map(
+    pred: &Array3<f32>,
+    gt: &Array3<f32>,
+    mask: &Array2<bool>,
+) -> Result<Array2<f32>> {
+    let (h, w) = mask.dim();
+    if pred.dim() != (h, w, 3) || gt.dim() != (h, w, 3) {
+        return Err(Error::Inconsistent(format!(
+            "prediction {:?}, ground truth {:?} and mask {:?} differ in size",
+            pred.shape(),
+            gt.shape(),
+            mask.shape()
+        )));
+    }
+    let mut out = Array2::zeros((h, w));
+    for ((y, x), &m) in mask.indexed_iter() {
+        if !m {
+            continue;
+        }
+        let p = [pred[[y, x, 0]], pred[[y, x, 1]], pred[[y, x, 2]]].map(f64::from);
+        let g = [gt[[y, x, 0]], gt[[y, x, 1]], gt[[y, x, 2]]].map(f64::from);
+        let np = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+        let ng = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
+        let cos = if np > 0.0 && ng > 0.0 && np.is_finite() {
+            (p[0] * g[0] + p[1] * g[1] + p[2] * g[2]) / (np * ng)
+        } else {
+            0.0
+        };
+        out[[y, x]] = cos.clamp(-1.0, 1.0).acos().to_degrees() as f32;
+    }
+    Ok(out)
+}
+
+/// Summary figures of an angular-error map over the mask.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ErrorStats {
+    /// Number of object pixels evaluated.
+    pub pixels: usize,
+    /// Mean angular error in degrees (DiLiGenT's figure).
+    pub mean_deg: f64,
+    /// Median angular error in degrees.
+    pub median_deg: f64,
+    /// Fraction of pixels with error under 10 degrees.
+    pub under_10: f64,
+    /// Fraction of pixels with error under 20 degrees.
+    pub under_20: f64,
+}
+
+impl ErrorStats {
+    /// Summarises `errors` (degrees) over `mask`.
+    pub fn from_map(errors: &Array2<f32>, mask: &Array2<bool>) -> Result<ErrorStats> {
+        let mut v: Vec<f64> = errors
+            .iter()
+            .zip(mask.iter())
+            .filter(|(_, m)| **m)
+            .map(|(e, _)| f64::from(*e))
+            .collect();
+        if v.is_empty() {
+            return Err(Error::Inconsistent("the mask is empty".into()));
+        }
+        let n = v.len();
+        let mean = v.iter().sum::<f64>() / n as f64;
+        let under = |t: f64| v.iter().filter(|e| **e < t).count() as f64 / n as f64;
+        let (under_10, under_20) = (under(10.0), under(20.0));
+        v.sort_by(f64::total_cmp);
+        let median = if n % 2 == 1 {
+            v[n / 2]
+        } else {
+            0.5 * (v[n / 2 - 1] + v[n / 2])
+        };
+        Ok(ErrorStats {
+            pixels: n,
+            mean_deg: mean,
+            median_deg: median,
+            under_10,
+            under_20,
+        })
+    }
+
+    /// Compares `pred` with `gt` over `mask` in one call.
+    pub fn compare(
+        pred: &Array3<f32>,
+        gt: &Array3<f32>,
+        mask: &Array2<bool>,
+    ) -> Result<ErrorStats> {
+        Self::from_map(&angular_error_map(pred, gt, mask)?, mask)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn known_angles() {
+        let mask = Array2::from_elem((1, 3), true);
+        let gt = Array3::from_shape_fn((1, 3, 3), |(_, _, c)| if c == 2 { 1.0 } else { 0.0 });
+        let mut pred = gt.clone();
+        // 0, 45 and 90 degrees.
+        pred[[0, 1, 0]] = 1.0;
+        pred[[0, 2, 0]] = 1.0;
+        pred[[0, 2, 2]] = 0.0;
+        let s = ErrorStats::compare(&pred, &gt, &mask).unwrap();
+        assert!((s.mean_deg - 45.0).abs() < 1e-4, "{s:?}");
+        assert!((s.median_deg - 45.0).abs() < 1e-4);
+        assert!((s.under_10 - 1.0 / 3.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn zero_prediction_is_ninety_and_background_is_ignored() {
+        let mut mask = Array2::from_elem((1, 2), true);
+        mask[[0, 1]] = false;
+        let gt = Array3::from_shape_fn((1, 2, 3), |(_, _, c)| if c == 2 { 1.0 } else { 0.0 });
+        let pred = Array3::zeros((1, 2, 3));
+        let s = ErrorStats::compare(&pred, &gt, &mask).unwrap();
+        assert_eq!(s.pixels, 1);
+        assert!((s.mean_deg - 90.0).abs() < 1e-4);
+    }
+}

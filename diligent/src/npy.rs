@@ -1,0 +1,99 @@
+//! `.npy` files: normal maps (float32 H x W x 3) and depth maps (float32 H x W).
+//!
+//! Reading accepts C and Fortran order (DiLiGenT's `Normal_gt.npy` is Fortran order) and
+//! returns standard (row-major) arrays; writing is always C order, little-endian float32.
+
+use std::fs::File;
+use std::io::{BufReader, BufWriter};
+use std::path::Path;
+
+use ndarray::{Array, Array2, Array3, Dimension};
+use ndarray_npy::{ReadNpyExt, WriteNpyExt};
+
+use crate::{Error, Result};
+
+fn npy_error(path: &Path, message: impl ToString) -> Error {
+    Error::Npy {
+        path: path.to_path_buf(),
+        message: message.to_string(),
+    }
+}
+
+fn read<D: Dimension>(path: &Path) -> Result<Array<f32, D>>
+where
+    Array<f32, D>: ReadNpyExt,
+{
+    let file = File::open(path).map_err(|e| Error::io(path, e))?;
+    let a = Array::<f32, D>::read_npy(BufReader::new(file)).map_err(|e| npy_error(path, e))?;
+    Ok(a.as_standard_layout().into_owned())
+}
+
+fn write<D: Dimension>(path: &Path, a: &Array<f32, D>) -> Result<()> {
+    let file = File::create(path).map_err(|e| Error::io(path, e))?;
+    a.as_standard_layout()
+        .write_npy(BufWriter::new(file))
+        .map_err(|e| npy_error(path, e))
+}
+
+/// Reads a float32 H x W x 3 normal map.
+pub fn read_normals(path: &Path) -> Result<Array3<f32>> {
+    let a: Array3<f32> = read(path)?;
+    if a.dim().2 != 3 {
+        return Err(npy_error(
+            path,
+            format!("a normal map is H x W x 3, this is {:?}", a.shape()),
+        ));
+    }
+    Ok(a)
+}
+
+/// Writes a float32 H x W x 3 normal map.
+pub fn write_normals(path: &Path, normals: &Array3<f32>) -> Result<()> {
+    write(path, normals)
+}
+
+/// Reads a float32 H x W map (depth).
+pub fn read_map(path: &Path) -> Result<Array2<f32>> {
+    read(path)
+}
+
+/// Writes a float32 H x W map (depth).
+pub fn write_map(path: &Path, map: &Array2<f32>) -> Result<()> {
+    write(path, map)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip_c_and_fortran() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("n.npy");
+        let a = Array3::from_shape_fn((2, 3, 3), |(y, x, c)| (y * 9 + x * 3 + c) as f32);
+        write_normals(&p, &a).unwrap();
+        assert_eq!(read_normals(&p).unwrap(), a);
+        // The same values written in Fortran order read back equal.
+        let f = a.t().as_standard_layout().into_owned().reversed_axes();
+        assert_eq!(f, a);
+        let file = File::create(&p).unwrap();
+        f.write_npy(BufWriter::new(file)).unwrap();
+        assert_eq!(read_normals(&p).unwrap(), a);
+    }
+
+    #[test]
+    fn wrong_shape_is_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("n.npy");
+        write_map(&p, &Array2::zeros((2, 2))).unwrap();
+        assert!(read_normals(&p).is_err());
+        let a = Array3::<f32>::zeros((2, 2, 4));
+        write_normals(&p, &a).unwrap();
+        assert!(
+            read_normals(&p)
+                .unwrap_err()
+                .to_string()
+                .contains("H x W x 3")
+        );
+    }
+}

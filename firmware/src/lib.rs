@@ -1,0 +1,4 @@
+//! The LED controller's logic, independent of any board
+//!
+//! # Layout
+//! (being built)

@@ -1,0 +1,4 @@
+//! End-to-end tests across the workspace
+//!
+//! # Layout
+//! (being built)
