@@ -1,4 +1,18 @@
-//! The rig daemon: hardware backends, capture, solvers, storage, HTTP API
+//! `rigd`, the daemon that runs the photometric-stereo rig, and its command line.
 //!
 //! # Layout
-//! (being built)
+//! - [`cli`]: the subcommands (`serve`, `leds`, `reconstruct`, `eval`, `calibrate`), one file each.
+//! - [`hw`]: hardware backends behind small traits: LED controllers and cameras. Nothing
+//!   outside this module knows which hardware is attached.
+//! - [`solve`]: preprocessing, canonical image order, the solvers (MT-PS-CNN through tract,
+//!   least squares, robust least squares), tiling.
+//! - [`store`]: capture folders on disk and their SQLite catalogue.
+//! - [`robot`]: the TCP line protocol that robot controllers speak.
+//! - [`config`]: the TOML configuration, with flag and environment overrides.
+
+pub mod cli;
+pub mod config;
+pub mod hw;
+pub mod robot;
+pub mod solve;
+pub mod store;

@@ -1,4 +1,8 @@
-//! The simulated world: renderer, simulated LED controller, camera and robot, synthetic data
+//! The simulated world: scene renderer, simulated LED controller, camera and robot, and the
+//! synthetic dataset generator.
 //!
 //! # Layout
-//! (being built)
+//! - [`leds`]: [`leds::LedPanel`], which LEDs are lit now (controller -> camera).
+//! - (being built: renderer, controller, camera, robot, dataset)
+
+pub mod leds;
