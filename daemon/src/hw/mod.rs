@@ -1,1 +1,7 @@
-//! (being built)
+//! Hardware backends behind small traits. Nothing outside this module knows which LED
+//! controller or camera is attached.
+//!
+//! # Layout
+//! - [`camera`]: the [`camera::Camera`] trait and its backends.
+
+pub mod camera;
