@@ -6,10 +6,13 @@
 //!   outside this module knows which hardware is attached.
 //! - [`solve`]: preprocessing, canonical image order, the solvers (MT-PS-CNN through tract,
 //!   least squares, robust least squares), tiling.
+//! - [`capture`]: the capture scheduler (one rig, a bounded queue, a worker pool for
+//!   reconstructions) and its seams, the `Sequencer` and `Reconstructor` traits.
 //! - [`store`]: capture folders on disk and their SQLite catalogue.
 //! - [`robot`]: the TCP line protocol that robot controllers speak.
 //! - [`config`]: the TOML configuration, with flag and environment overrides.
 
+pub mod capture;
 pub mod cli;
 pub mod config;
 pub mod hw;

@@ -1,0 +1,39 @@
+//! The capture scheduler: one physical rig, so one capture at a time.
+//!
+//! ```text
+//! submit ─> queue (bounded; Busy when full)
+//!   ─> capturing      Sequencer::capture: dark frame, then one frame per LED
+//!                     (Event::Frame for each; timeout and cancel drop the future)
+//!   ─> captured       frames in: the robot may move; the next capture may start
+//!   ─> [worker pool]  store the stack; Reconstructor::reconstruct on a blocking thread;
+//!   ─> reconstructing store normal.npy / normal.png and the quality figures
+//!   ─> done           (or failed at any step, with a stable FailureKind)
+//! ```
+//!
+//! Every state change is saved to the [`crate::store::Store`] before it is announced, on
+//! the [`Event`] broadcast and on the capture's [`Ticket`].
+//!
+//! # Layout
+//! - [`traits`]: [`Sequencer`] and [`Reconstructor`], the seams to the hardware and the
+//!   solvers, with [`Captured`], [`Reconstruction`], [`FrameSink`].
+//! - [`event`]: [`Event`], what the scheduler broadcasts.
+//! - [`scheduler`]: [`Scheduler`], its queue, cancellation, timeout and shutdown.
+//! - `pipeline`: the post-capture work (store, reconstruct, quality figures).
+//! - [`fake`]: a fake rig and solver for tests.
+
+pub mod event;
+pub mod fake;
+mod pipeline;
+pub mod scheduler;
+pub mod traits;
+
+pub use event::Event;
+pub use scheduler::{
+    CancelError, Progress, RigStatus, Scheduler, SchedulerOptions, SubmitError, Ticket,
+};
+pub use traits::{
+    BoxError, BoxFuture, Captured, FrameInfo, FrameSink, Reconstruction, Reconstructor, Sequencer,
+};
+
+#[cfg(test)]
+mod tests;

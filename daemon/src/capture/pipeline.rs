@@ -1,0 +1,235 @@
+//! What happens to a capture after its frames are in: the stack is stored, a worker
+//! reconstructs it, the outputs and quality figures are stored. Runs as a task of its own
+//! while the rig takes the next capture.
+
+use std::sync::Arc;
+
+use rig_diligent::{ErrorStats, Stack};
+use tokio::sync::OwnedSemaphorePermit;
+use tokio::time::Instant;
+use tokio_util::sync::CancellationToken;
+
+use super::Captured;
+use super::scheduler::{Shared, error_chain, panic_message};
+use crate::store::{
+    CaptureMeta, CaptureState, Failure, FailureKind, GroundTruthError, Quality, Timestamp,
+};
+
+/// Checks what the sequencer returned before it is stored.
+pub(super) fn check_stack(c: &mut Captured) -> Result<(), String> {
+    c.stack
+        .validate()
+        .map_err(|e| format!("the rig returned an unusable stack: {e}"))?;
+    if let Some(gt) = &c.ground_truth
+        && gt.dim() != (c.stack.height(), c.stack.width(), 3)
+    {
+        return Err(format!(
+            "the ground truth is {:?}, the frames {}x{}",
+            gt.shape(),
+            c.stack.height(),
+            c.stack.width()
+        ));
+    }
+    Ok(())
+}
+
+/// Quality figures of the stack itself.
+pub(super) fn stack_quality(stack: &Stack, q: &mut Quality) {
+    let pixels = stack.mask_pixels();
+    q.object_pixels = Some(pixels as u64);
+    if pixels == 0 {
+        return;
+    }
+    // A 16-bit sample at full scale; anything there may have been clipped.
+    let full = 1.0 - 0.5 / 65535.0;
+    let mut saturated = 0u64;
+    for frame in &stack.frames {
+        for ((y, x), &m) in stack.mask.indexed_iter() {
+            if m {
+                saturated += (0..3).filter(|&c| frame[[y, x, c]] >= full).count() as u64;
+            }
+        }
+    }
+    q.saturated_fraction = Some(saturated as f64 / (3 * pixels * stack.len()) as f64);
+    if let Some(dark) = &stack.dark {
+        let mut sum = 0.0f64;
+        for ((y, x), &m) in stack.mask.indexed_iter() {
+            if m {
+                sum += (0..3).map(|c| f64::from(dark[[y, x, c]])).sum::<f64>();
+            }
+        }
+        q.dark_mean = Some(sum / (3 * pixels) as f64);
+    }
+}
+
+/// Stores, reconstructs and finishes one captured stack. `slot` is held until the end: it
+/// bounds the stacks in memory.
+pub(super) async fn after_capture(
+    sh: Arc<Shared>,
+    mut meta: CaptureMeta,
+    captured: Captured,
+    cancel: CancellationToken,
+    slot: OwnedSemaphorePermit,
+) {
+    let _slot = slot;
+    let Captured {
+        stack,
+        ground_truth,
+        ..
+    } = captured;
+    let stack = Arc::new(stack);
+    let ground_truth = ground_truth.map(Arc::new);
+
+    let t = Instant::now();
+    let store = sh.store.clone();
+    let mut m = meta.clone();
+    let (s, gt) = (stack.clone(), ground_truth.clone());
+    let written = tokio::task::spawn_blocking(move || {
+        let r = store.write_stack(&mut m, &s, gt.as_deref());
+        (m, r)
+    })
+    .await;
+    meta.timings.store_ms = Some(t.elapsed().as_millis() as u64);
+    match written {
+        Ok((m, Ok(()))) => {
+            let store_ms = meta.timings.store_ms;
+            meta = m;
+            meta.timings.store_ms = store_ms;
+        }
+        Ok((_, Err(e))) => {
+            let f = Failure::new(FailureKind::Storage, format!("storing the stack: {e}"));
+            sh.fail(&mut meta, f).await;
+            return;
+        }
+        Err(e) => {
+            let f = Failure::new(
+                FailureKind::Storage,
+                format!("storing the stack panicked: {}", panic_message(e)),
+            );
+            sh.fail(&mut meta, f).await;
+            return;
+        }
+    }
+    if cancel.is_cancelled() {
+        sh.fail(
+            &mut meta,
+            Failure::new(
+                FailureKind::Cancelled,
+                "cancelled after the frames were in; the frames are kept",
+            ),
+        )
+        .await;
+        return;
+    }
+    if !meta.request.reconstruct {
+        sh.advance(&mut meta, CaptureState::Done).await;
+        return;
+    }
+
+    let worker = tokio::select! {
+        p = sh.workers.clone().acquire_owned() => p.expect("workers never close"),
+        _ = cancel.cancelled() => {
+            sh.fail(&mut meta, Failure::new(FailureKind::Cancelled, "cancelled before reconstruction; the frames are kept")).await;
+            return;
+        }
+    };
+    meta.timings.reconstruct_started = Some(Timestamp::now());
+    if !sh.advance(&mut meta, CaptureState::Reconstructing).await {
+        return;
+    }
+    let t = Instant::now();
+    let rec = sh.reconstructor.clone();
+    let s = stack.clone();
+    let solver = meta.request.solver.clone();
+    let result = tokio::task::spawn_blocking(move || rec.reconstruct(&s, solver.as_deref())).await;
+    drop(worker);
+    meta.timings.reconstruct_ms = Some(t.elapsed().as_millis() as u64);
+    if cancel.is_cancelled() {
+        sh.fail(
+            &mut meta,
+            Failure::new(
+                FailureKind::Cancelled,
+                "cancelled while reconstructing; the frames are kept",
+            ),
+        )
+        .await;
+        return;
+    }
+    let r = match result {
+        Ok(Ok(r)) => r,
+        Ok(Err(e)) => {
+            sh.fail(
+                &mut meta,
+                Failure::new(FailureKind::Reconstruction, error_chain(e.as_ref())),
+            )
+            .await;
+            return;
+        }
+        Err(e) => {
+            let f = Failure::new(
+                FailureKind::Reconstruction,
+                format!("the solver panicked: {}", panic_message(e)),
+            );
+            sh.fail(&mut meta, f).await;
+            return;
+        }
+    };
+    let want = (stack.height(), stack.width(), 3);
+    if r.normals.dim() != want {
+        let f = Failure::new(
+            FailureKind::Reconstruction,
+            format!(
+                "the solver returned a {:?} map for a {}x{} stack",
+                r.normals.shape(),
+                want.0,
+                want.1
+            ),
+        );
+        sh.fail(&mut meta, f).await;
+        return;
+    }
+    meta.quality.solver = r.figures.clone();
+    meta.versions.extend(r.versions.clone());
+    if let Some(gt) = &ground_truth {
+        match ErrorStats::compare(&r.normals, gt, &stack.mask) {
+            Ok(e) => {
+                meta.quality.ground_truth = Some(GroundTruthError {
+                    pixels: e.pixels as u64,
+                    mean_deg: e.mean_deg,
+                    median_deg: e.median_deg,
+                    under_10: e.under_10,
+                    under_20: e.under_20,
+                })
+            }
+            Err(e) => tracing::warn!(id = %meta.id, error = %e, "no ground-truth comparison"),
+        }
+    }
+
+    let store = sh.store.clone();
+    let mut m = meta.clone();
+    let written = tokio::task::spawn_blocking(move || {
+        let res = store.write_outputs(&mut m, &r.normals, &stack.mask);
+        (m, res)
+    })
+    .await;
+    match written {
+        Ok((m, Ok(()))) => meta = m,
+        Ok((_, Err(e))) => {
+            sh.fail(
+                &mut meta,
+                Failure::new(FailureKind::Storage, format!("storing the normal map: {e}")),
+            )
+            .await;
+            return;
+        }
+        Err(e) => {
+            let f = Failure::new(
+                FailureKind::Storage,
+                format!("storing the normal map panicked: {}", panic_message(e)),
+            );
+            sh.fail(&mut meta, f).await;
+            return;
+        }
+    }
+    sh.advance(&mut meta, CaptureState::Done).await;
+}
