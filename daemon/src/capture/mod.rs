@@ -17,20 +17,23 @@
 //! - [`traits`]: [`Sequencer`] and [`Reconstructor`], the seams to the hardware and the
 //!   solvers, with [`Captured`], [`Reconstruction`], [`FrameSink`].
 //! - [`event`]: [`Event`], what the scheduler broadcasts.
-//! - [`scheduler`]: [`Scheduler`], its queue, cancellation, timeout and shutdown.
+//! - [`scheduler`]: [`Scheduler`], its queue, cancellation and shutdown.
+//! - [`ticket`]: [`Ticket`], a submitter's watch on one capture; submit and cancel errors.
+//! - `rig_loop`: the task that takes one capture at a time to the rig (timeout, cancel).
 //! - `pipeline`: the post-capture work (store, reconstruct, quality figures).
 //! - [`fake`]: a fake rig and solver for tests.
 
 pub mod event;
 pub mod fake;
 mod pipeline;
+mod rig_loop;
 pub mod scheduler;
+pub mod ticket;
 pub mod traits;
 
 pub use event::Event;
-pub use scheduler::{
-    CancelError, Progress, RigStatus, Scheduler, SchedulerOptions, SubmitError, Ticket,
-};
+pub use scheduler::{RigStatus, Scheduler, SchedulerOptions};
+pub use ticket::{CancelError, Progress, SubmitError, Ticket};
 pub use traits::{
     BoxError, BoxFuture, Captured, FrameInfo, FrameSink, Reconstruction, Reconstructor, Sequencer,
 };

@@ -10,7 +10,8 @@ use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 
 use super::Captured;
-use super::scheduler::{Shared, error_chain, panic_message};
+use super::rig_loop::{error_chain, panic_message};
+use super::scheduler::Shared;
 use crate::store::{
     CaptureMeta, CaptureState, Failure, FailureKind, GroundTruthError, Quality, Timestamp,
 };

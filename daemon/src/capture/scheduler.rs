@@ -6,14 +6,14 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use serde::Serialize;
-use tokio::sync::{Notify, OwnedSemaphorePermit, Semaphore, broadcast, watch};
+use tokio::sync::{Notify, Semaphore, broadcast, watch};
 use tokio::task::JoinHandle;
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
 
-use super::pipeline;
-use super::{Captured, Event, FrameSink, Reconstructor, Sequencer};
+use super::ticket::{CancelError, Progress, SubmitError, Ticket};
+use super::{Event, Reconstructor, Sequencer, rig_loop};
 use crate::store::{
     self, CaptureId, CaptureMeta, CaptureRequest, CaptureState, Failure, FailureKind, Store,
     Timestamp, Trigger,
@@ -43,113 +43,6 @@ impl Default for SchedulerOptions {
         }
     }
 }
-
-/// A capture's state as its [`Ticket`] sees it.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct Progress {
-    /// The state.
-    pub state: CaptureState,
-    /// Why it failed, when it did.
-    pub error: Option<Failure>,
-}
-
-/// A queued capture: its id and a watch on its state.
-#[derive(Debug)]
-pub struct Ticket {
-    meta: CaptureMeta,
-    progress: watch::Receiver<Progress>,
-}
-
-impl Ticket {
-    /// The capture's id.
-    pub fn id(&self) -> &CaptureId {
-        &self.meta.id
-    }
-
-    /// The capture as it was queued.
-    pub fn meta(&self) -> &CaptureMeta {
-        &self.meta
-    }
-
-    /// Its state now.
-    pub fn progress(&self) -> Progress {
-        self.progress.borrow().clone()
-    }
-
-    /// Another watch on the capture's state (it holds the last state once finished).
-    pub fn subscribe(&self) -> watch::Receiver<Progress> {
-        self.progress.clone()
-    }
-
-    /// Waits until every frame is in (the robot may move), or the capture failed first.
-    pub async fn frames_in(&mut self) -> Result<(), Failure> {
-        let p = self
-            .wait(|p| p.state.frames_in() || p.state.is_final())
-            .await;
-        match p.error {
-            Some(f) => Err(f),
-            None => Ok(()),
-        }
-    }
-
-    /// Waits for the capture to be done or failed.
-    pub async fn finished(&mut self) -> Progress {
-        self.wait(|p| p.state.is_final()).await
-    }
-
-    async fn wait(&mut self, f: impl FnMut(&Progress) -> bool) -> Progress {
-        match self.progress.wait_for(f).await {
-            Ok(p) => p.clone(),
-            // The scheduler went away without finishing the capture.
-            Err(_) => Progress {
-                state: CaptureState::Failed,
-                error: Some(Failure::new(
-                    FailureKind::Interrupted,
-                    "the scheduler stopped",
-                )),
-            },
-        }
-    }
-}
-
-/// Why a capture was not queued.
-#[derive(Debug, thiserror::Error)]
-#[non_exhaustive]
-pub enum SubmitError {
-    /// The queue is full; HTTP answers 429 with `Retry-After`, the robot line `BUSY`.
-    #[error("the rig is busy: {queued} captures are queued, the most allowed; retry in {} s", retry_after.as_secs())]
-    Busy {
-        /// Captures waiting.
-        queued: usize,
-        /// About how long until there is room (whole seconds, at least 1).
-        retry_after: Duration,
-    },
-    /// The request is invalid for this rig.
-    #[error("invalid capture request: {0}")]
-    Invalid(String),
-    /// The daemon is stopping.
-    #[error("rigd is shutting down")]
-    ShuttingDown,
-    /// The catalogue could not record it.
-    #[error(transparent)]
-    Store(#[from] store::Error),
-}
-
-/// Why a cancellation did nothing.
-#[derive(Debug, thiserror::Error)]
-#[non_exhaustive]
-pub enum CancelError {
-    /// No capture has this id.
-    #[error("no capture {0}")]
-    NotFound(CaptureId),
-    /// The capture had already finished.
-    #[error("capture {0} is already {1}")]
-    Finished(CaptureId, CaptureState),
-    /// The catalogue could not be read.
-    #[error(transparent)]
-    Store(store::Error),
-}
-
 /// What the rig is doing, for `STATUS` and `/v1/rig`.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize)]
 pub struct RigStatus {
@@ -167,26 +60,26 @@ pub struct RigStatus {
     pub reconstructing: usize,
 }
 
-struct Job {
-    meta: CaptureMeta,
-    enqueued: Instant,
+pub(super) struct Job {
+    pub(super) meta: CaptureMeta,
+    pub(super) enqueued: Instant,
 }
 
-struct Active {
+pub(super) struct Active {
     state: CaptureState,
-    cancel: CancellationToken,
+    pub(super) cancel: CancellationToken,
     progress: watch::Sender<Progress>,
 }
 
 #[derive(Default)]
-struct Book {
-    queue: VecDeque<Job>,
+pub(super) struct Book {
+    pub(super) queue: VecDeque<Job>,
     // Submissions that passed the size check and are being written to the catalogue.
     reserved: usize,
-    active: HashMap<CaptureId, Active>,
-    capturing: Option<CaptureId>,
+    pub(super) active: HashMap<CaptureId, Active>,
+    pub(super) capturing: Option<CaptureId>,
     stopping: bool,
-    last_capture: Option<Duration>,
+    pub(super) last_capture: Option<Duration>,
 }
 
 pub(super) struct Shared {
@@ -195,12 +88,12 @@ pub(super) struct Shared {
     pub(super) reconstructor: Arc<dyn Reconstructor>,
     pub(super) options: SchedulerOptions,
     pub(super) workers: Arc<Semaphore>,
-    events: broadcast::Sender<Event>,
+    pub(super) events: broadcast::Sender<Event>,
     book: Mutex<Book>,
-    wake: Notify,
-    slots: Arc<Semaphore>,
-    tasks: TaskTracker,
-    stop: CancellationToken,
+    pub(super) wake: Notify,
+    pub(super) slots: Arc<Semaphore>,
+    pub(super) tasks: TaskTracker,
+    pub(super) stop: CancellationToken,
     main: Mutex<Option<JoinHandle<()>>>,
 }
 
@@ -245,7 +138,7 @@ impl Scheduler {
             stop: CancellationToken::new(),
             main: Mutex::new(None),
         });
-        let handle = tokio::spawn(run(shared.clone()));
+        let handle = tokio::spawn(rig_loop::run(shared.clone()));
         *shared.main.lock().expect("scheduler lock") = Some(handle);
         Scheduler { shared }
     }
@@ -482,7 +375,7 @@ async fn enqueue(
     });
     drop(book);
     sh.wake.notify_one();
-    Ok(Ticket { meta, progress: rx })
+    Ok(Ticket::new(meta, rx))
 }
 
 fn retry_after(last_capture: Option<Duration>) -> Duration {
@@ -491,7 +384,7 @@ fn retry_after(last_capture: Option<Duration>) -> Duration {
 }
 
 impl Shared {
-    fn book(&self) -> std::sync::MutexGuard<'_, Book> {
+    pub(super) fn book(&self) -> std::sync::MutexGuard<'_, Book> {
         self.book.lock().expect("scheduler lock")
     }
 
@@ -555,153 +448,11 @@ impl Shared {
         self.publish(meta);
     }
 
-    fn stop_failure(&self, what: &str) -> Failure {
+    pub(super) fn stop_failure(&self, what: &str) -> Failure {
         if self.stop.is_cancelled() {
             Failure::new(FailureKind::Interrupted, format!("rigd stopped {what}"))
         } else {
             Failure::new(FailureKind::Cancelled, format!("cancelled {what}"))
         }
-    }
-}
-
-/// The scheduler's task: takes one job at a time to the rig.
-async fn run(sh: Arc<Shared>) {
-    loop {
-        // Room for one more stack in memory first, so that waiting jobs stay in the queue
-        // (cancellable, counted) until the rig can really start them.
-        let slot = tokio::select! {
-            p = sh.slots.clone().acquire_owned() => p.expect("slots never close"),
-            _ = sh.stop.cancelled() => return,
-        };
-        let job = loop {
-            if let Some(job) = {
-                let mut book = sh.book();
-                let job = book.queue.pop_front();
-                if let Some(j) = &job {
-                    book.capturing = Some(j.meta.id.clone());
-                }
-                job
-            } {
-                break job;
-            }
-            tokio::select! {
-                _ = sh.wake.notified() => {}
-                _ = sh.stop.cancelled() => return,
-            }
-        };
-        capture_one(&sh, job, slot).await;
-        sh.book().capturing = None;
-    }
-}
-
-enum End {
-    Finished(Result<Result<Captured, super::BoxError>, tokio::task::JoinError>),
-    TimedOut,
-    Cancelled,
-}
-
-async fn capture_one(sh: &Arc<Shared>, job: Job, slot: OwnedSemaphorePermit) {
-    let Job { mut meta, enqueued } = job;
-    let cancel = match sh.book().active.get(&meta.id) {
-        Some(a) => a.cancel.clone(),
-        None => return,
-    };
-    meta.timings.started = Some(Timestamp::now());
-    meta.timings.queue_ms = Some(enqueued.elapsed().as_millis() as u64);
-    if !sh.advance(&mut meta, CaptureState::Capturing).await {
-        return;
-    }
-    if cancel.is_cancelled() {
-        let f = sh.stop_failure("before the rig started");
-        sh.fail(&mut meta, f).await;
-        return;
-    }
-    let started = Instant::now();
-    let sink = FrameSink::new(meta.id.clone(), sh.events.clone());
-    let sequencer = sh.sequencer.clone();
-    let request = meta.request.clone();
-    let mut handle = tokio::spawn(async move { sequencer.capture(&request, sink).await });
-    let timeout = sh.options.capture_timeout;
-    let end = tokio::select! {
-        biased;
-        r = &mut handle => End::Finished(r),
-        _ = cancel.cancelled() => End::Cancelled,
-        _ = tokio::time::sleep(timeout) => End::TimedOut,
-    };
-    if !matches!(end, End::Finished(_)) {
-        // Wait for the drop: the rig's LEDs are off before anything else uses it.
-        handle.abort();
-        let _ = handle.await;
-    }
-    let took = started.elapsed();
-    meta.timings.capture_ms = Some(took.as_millis() as u64);
-    sh.book().last_capture = Some(took);
-    let mut captured = match end {
-        End::Finished(Ok(Ok(c))) => c,
-        End::Finished(Ok(Err(e))) => {
-            let f = Failure::new(FailureKind::Sequencer, error_chain(e.as_ref()));
-            sh.fail(&mut meta, f).await;
-            return;
-        }
-        End::Finished(Err(e)) => {
-            let f = Failure::new(
-                FailureKind::Sequencer,
-                format!("the sequencer panicked: {}", panic_message(e)),
-            );
-            sh.fail(&mut meta, f).await;
-            return;
-        }
-        End::TimedOut => {
-            let f = Failure::new(
-                FailureKind::Timeout,
-                format!(
-                    "the rig took longer than the capture timeout ({})",
-                    humantime::format_duration(timeout)
-                ),
-            );
-            sh.fail(&mut meta, f).await;
-            return;
-        }
-        End::Cancelled => {
-            let f = sh.stop_failure("while capturing");
-            sh.fail(&mut meta, f).await;
-            return;
-        }
-    };
-    meta.timings.frames_in = Some(Timestamp::now());
-    if let Err(e) = pipeline::check_stack(&mut captured) {
-        sh.fail(&mut meta, Failure::new(FailureKind::Sequencer, e))
-            .await;
-        return;
-    }
-    pipeline::stack_quality(&captured.stack, &mut meta.quality);
-    meta.versions.extend(captured.versions.clone());
-    if !sh.advance(&mut meta, CaptureState::Captured).await {
-        return;
-    }
-    let task = pipeline::after_capture(sh.clone(), meta, captured, cancel, slot);
-    sh.tasks.spawn(task);
-}
-
-/// An error and its causes, `outer: inner: ...`.
-pub(super) fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
-    let mut s = e.to_string();
-    let mut cur = e.source();
-    while let Some(c) = cur {
-        s.push_str(": ");
-        s.push_str(&c.to_string());
-        cur = c.source();
-    }
-    s
-}
-
-pub(super) fn panic_message(e: tokio::task::JoinError) -> String {
-    match e.try_into_panic() {
-        Ok(p) => p
-            .downcast_ref::<&str>()
-            .map(|s| s.to_string())
-            .or_else(|| p.downcast_ref::<String>().cloned())
-            .unwrap_or_else(|| "(no message)".into()),
-        Err(e) => e.to_string(),
     }
 }

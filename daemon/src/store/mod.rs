@@ -24,7 +24,9 @@
 //!
 //! # Layout
 //! - [`id`]: [`CaptureId`], validated ids that cannot leave the data directory.
-//! - [`meta`]: [`CaptureMeta`] and its parts (request, pose, state, timings, quality).
+//! - [`request`]: [`CaptureRequest`], [`Pose`], [`Trigger`]: what was asked for.
+//! - [`meta`]: [`CaptureMeta`] and its parts (state, failure, timings, quality).
+//! - [`timestamp`]: [`Timestamp`], RFC 3339 wall-clock instants.
 //! - [`catalog`]: the SQLite catalogue, [`ListQuery`], [`Page`], [`Cursor`].
 //! - `reconcile`: bringing catalogue and folders together on start.
 //! - `atomic`: fsync, atomic replace, pruning.
@@ -36,6 +38,8 @@ pub mod error;
 pub mod id;
 pub mod meta;
 mod reconcile;
+pub mod request;
+pub mod timestamp;
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -49,10 +53,11 @@ pub use catalog::{Cursor, ListQuery, MAX_LIST_LIMIT, Page};
 pub use error::Error;
 pub use id::{CaptureId, InvalidId};
 pub use meta::{
-    CaptureMeta, CaptureRequest, CaptureState, Failure, FailureKind, GroundTruthError, Pose,
-    Quality, StackInfo, Timestamp, Timings, Trigger,
+    CaptureMeta, CaptureState, Failure, FailureKind, GroundTruthError, Quality, StackInfo, Timings,
 };
 pub use reconcile::Reconciliation;
+pub use request::{CaptureRequest, MAX_TAG_LEN, Pose, Trigger, validate_tag};
+pub use timestamp::Timestamp;
 
 use catalog::Catalog;
 

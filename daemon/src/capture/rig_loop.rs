@@ -1,0 +1,153 @@
+//! The scheduler's task: takes one queued job at a time to the rig, with timeout and
+//! cancellation, then hands the captured stack to the post-capture pipeline.
+
+use std::sync::Arc;
+
+use tokio::sync::OwnedSemaphorePermit;
+use tokio::time::Instant;
+
+use super::scheduler::{Job, Shared};
+use super::{Captured, FrameSink, pipeline};
+use crate::store::{CaptureState, Failure, FailureKind, Timestamp};
+
+/// The scheduler's task: takes one job at a time to the rig.
+pub(super) async fn run(sh: Arc<Shared>) {
+    loop {
+        // Room for one more stack in memory first, so that waiting jobs stay in the queue
+        // (cancellable, counted) until the rig can really start them.
+        let slot = tokio::select! {
+            p = sh.slots.clone().acquire_owned() => p.expect("slots never close"),
+            _ = sh.stop.cancelled() => return,
+        };
+        let job = loop {
+            if let Some(job) = {
+                let mut book = sh.book();
+                let job = book.queue.pop_front();
+                if let Some(j) = &job {
+                    book.capturing = Some(j.meta.id.clone());
+                }
+                job
+            } {
+                break job;
+            }
+            tokio::select! {
+                _ = sh.wake.notified() => {}
+                _ = sh.stop.cancelled() => return,
+            }
+        };
+        capture_one(&sh, job, slot).await;
+        sh.book().capturing = None;
+    }
+}
+
+enum End {
+    Finished(Result<Result<Captured, super::BoxError>, tokio::task::JoinError>),
+    TimedOut,
+    Cancelled,
+}
+
+async fn capture_one(sh: &Arc<Shared>, job: Job, slot: OwnedSemaphorePermit) {
+    let Job { mut meta, enqueued } = job;
+    let cancel = match sh.book().active.get(&meta.id) {
+        Some(a) => a.cancel.clone(),
+        None => return,
+    };
+    meta.timings.started = Some(Timestamp::now());
+    meta.timings.queue_ms = Some(enqueued.elapsed().as_millis() as u64);
+    if !sh.advance(&mut meta, CaptureState::Capturing).await {
+        return;
+    }
+    if cancel.is_cancelled() {
+        let f = sh.stop_failure("before the rig started");
+        sh.fail(&mut meta, f).await;
+        return;
+    }
+    let started = Instant::now();
+    let sink = FrameSink::new(meta.id.clone(), sh.events.clone());
+    let sequencer = sh.sequencer.clone();
+    let request = meta.request.clone();
+    let mut handle = tokio::spawn(async move { sequencer.capture(&request, sink).await });
+    let timeout = sh.options.capture_timeout;
+    let end = tokio::select! {
+        biased;
+        r = &mut handle => End::Finished(r),
+        _ = cancel.cancelled() => End::Cancelled,
+        _ = tokio::time::sleep(timeout) => End::TimedOut,
+    };
+    if !matches!(end, End::Finished(_)) {
+        // Wait for the drop: the rig's LEDs are off before anything else uses it.
+        handle.abort();
+        let _ = handle.await;
+    }
+    let took = started.elapsed();
+    meta.timings.capture_ms = Some(took.as_millis() as u64);
+    sh.book().last_capture = Some(took);
+    let mut captured = match end {
+        End::Finished(Ok(Ok(c))) => c,
+        End::Finished(Ok(Err(e))) => {
+            let f = Failure::new(FailureKind::Sequencer, error_chain(e.as_ref()));
+            sh.fail(&mut meta, f).await;
+            return;
+        }
+        End::Finished(Err(e)) => {
+            let f = Failure::new(
+                FailureKind::Sequencer,
+                format!("the sequencer panicked: {}", panic_message(e)),
+            );
+            sh.fail(&mut meta, f).await;
+            return;
+        }
+        End::TimedOut => {
+            let f = Failure::new(
+                FailureKind::Timeout,
+                format!(
+                    "the rig took longer than the capture timeout ({})",
+                    humantime::format_duration(timeout)
+                ),
+            );
+            sh.fail(&mut meta, f).await;
+            return;
+        }
+        End::Cancelled => {
+            let f = sh.stop_failure("while capturing");
+            sh.fail(&mut meta, f).await;
+            return;
+        }
+    };
+    meta.timings.frames_in = Some(Timestamp::now());
+    if let Err(e) = pipeline::check_stack(&mut captured) {
+        sh.fail(&mut meta, Failure::new(FailureKind::Sequencer, e))
+            .await;
+        return;
+    }
+    pipeline::stack_quality(&captured.stack, &mut meta.quality);
+    meta.versions.extend(captured.versions.clone());
+    if !sh.advance(&mut meta, CaptureState::Captured).await {
+        return;
+    }
+    let task = pipeline::after_capture(sh.clone(), meta, captured, cancel, slot);
+    sh.tasks.spawn(task);
+}
+
+/// An error and its causes, `outer: inner: ...`.
+pub(super) fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut s = e.to_string();
+    let mut cur = e.source();
+    while let Some(c) = cur {
+        s.push_str(": ");
+        s.push_str(&c.to_string());
+        cur = c.source();
+    }
+    s
+}
+
+pub(super) fn panic_message(e: tokio::task::JoinError) -> String {
+    match e.try_into_panic() {
+        Ok(p) => p
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| p.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "(no message)".into()),
+        Err(e) => e.to_string(),
+    }
+}

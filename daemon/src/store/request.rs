@@ -1,0 +1,182 @@
+//! What a client asks for: [`CaptureRequest`] with its [`Pose`], and what started it,
+//! [`Trigger`].
+
+use serde::{Deserialize, Serialize};
+
+/// The robot's pose when it asked for the capture, as it sent it: position (its units,
+/// usually mm) and orientation as a unit quaternion.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Pose {
+    /// x, y, z.
+    pub position: [f64; 3],
+    /// qx, qy, qz, qw.
+    pub orientation: [f64; 4],
+}
+
+impl Pose {
+    /// Checks that every number is finite and the quaternion has unit length (within 1 %).
+    pub fn validate(&self) -> Result<(), String> {
+        if self
+            .position
+            .iter()
+            .chain(&self.orientation)
+            .any(|v| !v.is_finite())
+        {
+            return Err("pose values must be finite numbers".into());
+        }
+        let n = self.orientation.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if (n - 1.0).abs() > 0.01 {
+            return Err(format!(
+                "the orientation quaternion has length {n:.4}, not 1 (order qx qy qz qw)"
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// What was asked for. Everything is optional; the rig's defaults fill the rest.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CaptureRequest {
+    /// LED numbers to use, in this order; none means every LED of the rig.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lights: Option<Vec<u16>>,
+    /// Exposure per frame in microseconds; none means the rig's default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub exposure_us: Option<u32>,
+    /// The robot's pose.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pose: Option<Pose>,
+    /// A label to find the capture by (1-64 of `A-Z a-z 0-9 . _ -`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tag: Option<String>,
+    /// Solver name; none means the daemon's default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub solver: Option<String>,
+    /// Whether to compute the normal map (default true); false stores the frames only.
+    #[serde(default = "yes")]
+    pub reconstruct: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+impl Default for CaptureRequest {
+    fn default() -> Self {
+        CaptureRequest {
+            lights: None,
+            exposure_us: None,
+            pose: None,
+            tag: None,
+            solver: None,
+            reconstruct: true,
+        }
+    }
+}
+
+/// Longest tag accepted.
+pub const MAX_TAG_LEN: usize = 64;
+
+/// Checks a tag: 1-64 ASCII letters, digits, `.`, `_` or `-` (one token on the robot line).
+pub fn validate_tag(tag: &str) -> Result<(), String> {
+    if tag.is_empty() || tag.len() > MAX_TAG_LEN {
+        return Err(format!("tag must be 1 to {MAX_TAG_LEN} characters"));
+    }
+    if !tag
+        .bytes()
+        .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'.' | b'_' | b'-'))
+    {
+        return Err(format!(
+            "tag {:?} may only hold ASCII letters, digits, '.', '_' and '-'",
+            tag.chars().take(80).collect::<String>()
+        ));
+    }
+    Ok(())
+}
+
+impl CaptureRequest {
+    /// Checks every field; the message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        if let Some(lights) = &self.lights {
+            if lights.is_empty() || lights.len() > 256 {
+                return Err("lights: give 1 to 256 LED numbers".into());
+            }
+            let mut seen = std::collections::HashSet::new();
+            if let Some(d) = lights.iter().find(|l| !seen.insert(**l)) {
+                return Err(format!("lights: LED {d} is listed twice"));
+            }
+        }
+        if let Some(e) = self.exposure_us
+            && !(1..=10_000_000).contains(&e)
+        {
+            return Err(format!(
+                "exposure_us: {e} is outside 1..=10000000 microseconds"
+            ));
+        }
+        if let Some(p) = &self.pose {
+            p.validate().map_err(|e| format!("pose: {e}"))?;
+        }
+        if let Some(t) = &self.tag {
+            validate_tag(t)?;
+        }
+        if let Some(s) = &self.solver
+            && (s.is_empty()
+                || s.len() > 32
+                || !s
+                    .bytes()
+                    .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-'))
+        {
+            return Err("solver: 1-32 of a-z, 0-9 and '-'".into());
+        }
+        Ok(())
+    }
+}
+
+/// What started a capture.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+pub enum Trigger {
+    /// An HTTP request.
+    #[default]
+    Http,
+    /// A `CAPTURE` line from a robot.
+    Robot {
+        /// The robot's sequence number.
+        seq: u32,
+        /// The robot's address.
+        peer: String,
+    },
+    /// The robot digital input on the LED controller.
+    Input,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn request_json_defaults_and_checks() {
+        let r: CaptureRequest = serde_json::from_str("{}").unwrap();
+        assert!(r.reconstruct);
+        assert!(r.validate().is_ok());
+        assert!(serde_json::from_str::<CaptureRequest>(r#"{"tagg":"x"}"#).is_err());
+        let r: CaptureRequest =
+            serde_json::from_str(r#"{"tag":"a b","lights":[1,2],"reconstruct":false}"#).unwrap();
+        assert!(!r.reconstruct);
+        assert!(r.validate().unwrap_err().contains("tag"));
+        let r = CaptureRequest {
+            lights: Some(vec![3, 1, 3]),
+            ..Default::default()
+        };
+        assert_eq!(r.validate().unwrap_err(), "lights: LED 3 is listed twice");
+        let r = CaptureRequest {
+            pose: Some(Pose {
+                position: [0.0; 3],
+                orientation: [0.0, 0.0, 0.0, 2.0],
+            }),
+            ..Default::default()
+        };
+        assert!(r.validate().unwrap_err().starts_with("pose: "));
+    }
+}
