@@ -1,1 +1,121 @@
-//! (being built)
+//! The TCP line protocol that robot controllers speak, the way industrial robots usually
+//! talk to vision systems: the robot connects as client and sends ASCII lines; the rig
+//! answers with lines. Every line ends in CR LF (CR or LF alone is accepted from the
+//! robot); a line is at most [`RobotOptions::max_line`] bytes; empty lines are ignored.
+//!
+//! # Format
+//! ```text
+//! robot -> rig   CAPTURE <seq> <x> <y> <z> <qx> <qy> <qz> <qw> [tag]
+//! rig -> robot   ACK <seq> <id> | BUSY <seq> | ERR <seq> <code> <message>
+//! rig -> robot   FRAMES <seq>                 the robot may move
+//! rig -> robot   DONE <seq> <id> | ERR <seq> <code> <message>
+//! robot -> rig   STATUS
+//! rig -> robot   STATUS <state> <queued> <queue-size> <reconstructing>
+//! ```
+//! A malformed line is answered with `ERR <seq|-> <code> <message>` and the connection
+//! stays open. The commands are specified in [`cmd::capture`] and [`cmd::status`], the
+//! replies in [`reply`]; the daemon's README has an example session.
+//!
+//! # Layout
+//! - [`line`]: bytes to lines (terminators, length limit).
+//! - [`cmd`]: the commands, one file each (parse, format, apply).
+//! - [`reply`]: [`Reply`], the rig's lines (format, parse).
+//! - `connection`: one robot connection.
+//! - [`run`]: the server; takes its shutdown as a future.
+
+pub mod cmd;
+mod connection;
+pub mod line;
+pub mod reply;
+
+use std::future::Future;
+use std::sync::Arc;
+use std::time::Duration;
+
+use tokio::io::AsyncWriteExt;
+use tokio::net::TcpListener;
+use tokio::sync::Semaphore;
+use tokio_util::sync::CancellationToken;
+use tokio_util::task::TaskTracker;
+
+pub use reply::Reply;
+
+use crate::capture::Scheduler;
+
+/// Limits of the robot server.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RobotOptions {
+    /// Longest line accepted, in bytes, terminator excluded.
+    pub max_line: usize,
+    /// Robots connected at once; one more is told `ERR - busy ...` and closed.
+    pub max_connections: usize,
+}
+
+impl Default for RobotOptions {
+    fn default() -> Self {
+        RobotOptions {
+            max_line: 512,
+            max_connections: 16,
+        }
+    }
+}
+
+/// Serves robots on `listener` until `shutdown` completes, then closes every connection
+/// and returns. Captures already queued go on in the scheduler.
+pub async fn run(
+    listener: TcpListener,
+    scheduler: Scheduler,
+    options: RobotOptions,
+    shutdown: impl Future,
+) -> std::io::Result<()> {
+    if let Ok(addr) = listener.local_addr() {
+        tracing::info!(%addr, "robot line server listening");
+    }
+    let stop = CancellationToken::new();
+    let tasks = TaskTracker::new();
+    let room = Arc::new(Semaphore::new(options.max_connections));
+    tokio::pin!(shutdown);
+    loop {
+        let accepted = tokio::select! {
+            _ = &mut shutdown => break,
+            a = listener.accept() => a,
+        };
+        let (mut stream, peer) = match accepted {
+            Ok(a) => a,
+            Err(e) => {
+                // Out of file descriptors and the like: wait rather than spin.
+                tracing::warn!(error = %e, "robot accept failed");
+                tokio::time::sleep(Duration::from_millis(100)).await;
+                continue;
+            }
+        };
+        let Ok(permit) = room.clone().try_acquire_owned() else {
+            let line = Reply::err(
+                None,
+                "busy",
+                format!(
+                    "too many robot connections (at most {})",
+                    options.max_connections
+                ),
+            )
+            .to_line();
+            tasks.spawn(async move {
+                let _ = stream.write_all(line.as_bytes()).await;
+                let _ = stream.shutdown().await;
+            });
+            continue;
+        };
+        let (sched, stop) = (scheduler.clone(), stop.clone());
+        tasks.spawn(async move {
+            connection::serve(stream, peer.to_string(), sched, options, stop).await;
+            drop(permit);
+        });
+    }
+    stop.cancel();
+    tasks.close();
+    tasks.wait().await;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests;
