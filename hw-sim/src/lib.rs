@@ -3,6 +3,9 @@
 //!
 //! # Layout
 //! - [`leds`]: [`leds::LedPanel`], which LEDs are lit now (controller -> camera).
-//! - (being built: renderer, controller, camera, robot, dataset)
+//! - [`robot`]: [`robot::SimRobot`], a robot arm that walks poses over the rig's TCP line
+//!   protocol.
+//! - (being built: renderer, controller, camera, dataset)
 
 pub mod leds;
+pub mod robot;
