@@ -1,1 +1,480 @@
-//! The daemon's configuration. (being built)
+//! The daemon's configuration: built-in defaults, then a TOML file, then environment
+//! variables, then flags; each later source wins. `deploy/rigd.toml` shows every key.
+//!
+//! | key | default | env | flag |
+//! |---|---|---|---|
+//! | `listen` | `127.0.0.1:8080` | `RIGD_LISTEN` | `--listen` |
+//! | `data` | `$XDG_DATA_HOME/rigd` (`~/.local/share/rigd`) | `RIGD_DATA` | `--data` |
+//! | `robot_listen` | `127.0.0.1:9100` (`off` disables) | `RIGD_ROBOT_LISTEN` | `--robot-listen` |
+//! | `camera` | `sim` (`aravis[:ID]`, `aravis-sim`, `v4l2[:DEV]`) | `RIGD_CAMERA` | `--camera` |
+//! | `lights` | `sim` (`serial:PATH`, `gpio`) | `RIGD_LIGHTS` | `--lights` |
+//! | `token` | none (no authentication) | `RIGD_TOKEN` | |
+//! | `token_file` | none | `RIGD_TOKEN_FILE` | `--token-file` |
+//! | `queue_size` | `8` | `RIGD_QUEUE_SIZE` | `--queue-size` |
+//! | `capture_timeout` | `60s` | `RIGD_CAPTURE_TIMEOUT` | `--capture-timeout` |
+//! | `max_request_bytes` | `1 MiB` | `RIGD_MAX_REQUEST_BYTES` | `--max-request-bytes` |
+//! | `max_upload_bytes` | `256 MiB` | `RIGD_MAX_UPLOAD_BYTES` | `--max-upload-bytes` |
+//! | `workers` | `1` | `RIGD_WORKERS` | `--workers` |
+//! | `model` | none (the shipped model) | `RIGD_MODEL` | `--model` |
+//!
+//! The file is `--config FILE` or `RIGD_CONFIG`; without either, no file is read. Unknown
+//! keys are errors, so a typo never silently falls back to a default. The token has no flag
+//! (command lines are visible to every user); `token_file` suits systemd credentials.
+//!
+//! # Layout
+//! - this file: [`Config`], [`ServeArgs`], loading and precedence.
+//! - [`values`]: [`CameraSpec`], [`LightsSpec`], [`ByteSize`], [`RobotListen`].
+
+pub mod values;
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use serde::Deserialize;
+
+pub use values::{ByteSize, CameraSpec, LightsSpec, RobotListen};
+
+/// The resolved configuration.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Config {
+    /// HTTP address.
+    pub listen: SocketAddr,
+    /// Data directory (captures and catalogue).
+    pub data: PathBuf,
+    /// Robot line server address; none disables it.
+    pub robot_listen: Option<SocketAddr>,
+    /// Camera backend.
+    pub camera: CameraSpec,
+    /// LED backend.
+    pub lights: LightsSpec,
+    /// Bearer token for mutating endpoints; none means no authentication.
+    pub token: Option<String>,
+    /// Captures that may wait for the rig.
+    pub queue_size: usize,
+    /// Longest one capture may take the rig.
+    pub capture_timeout: Duration,
+    /// Largest HTTP request body other than uploads.
+    pub max_request_bytes: u64,
+    /// Largest upload (`POST /v1/reconstructions`).
+    pub max_upload_bytes: u64,
+    /// Reconstructions run at once.
+    pub workers: usize,
+    /// ONNX model (its card beside it); none means the shipped model.
+    pub model: Option<PathBuf>,
+}
+
+/// What went wrong loading the configuration; every message names its source.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ConfigError {
+    /// A file could not be read.
+    #[error("{path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The operating system's error.
+        source: std::io::Error,
+    },
+    /// The TOML file is malformed, has an unknown key or a bad value.
+    #[error("{path}: {message}")]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message (with line and column).
+        message: String,
+    },
+    /// A value is out of range or malformed.
+    #[error("{origin}: {message}")]
+    Invalid {
+        /// Where it came from: `FILE: key`, an environment variable or a flag.
+        origin: String,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// Flags of `rigd serve`. Every flag also has an environment variable; flags win.
+#[derive(Clone, Debug, Default, clap::Args)]
+pub struct ServeArgs {
+    /// Configuration file (TOML; see deploy/rigd.toml) [env: RIGD_CONFIG]
+    #[arg(long, short = 'c', value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// HTTP address [env: RIGD_LISTEN] [default: 127.0.0.1:8080]
+    #[arg(long, value_name = "ADDR:PORT")]
+    pub listen: Option<SocketAddr>,
+    /// Data directory [env: RIGD_DATA] [default: $XDG_DATA_HOME/rigd]
+    #[arg(long, value_name = "DIR")]
+    pub data: Option<PathBuf>,
+    /// Robot line server address, or off [env: RIGD_ROBOT_LISTEN] [default: 127.0.0.1:9100]
+    #[arg(long, value_name = "ADDR:PORT|off")]
+    pub robot_listen: Option<RobotListen>,
+    /// Camera: sim, aravis, aravis:ID, aravis-sim, v4l2, v4l2:DEV [env: RIGD_CAMERA] [default: sim]
+    #[arg(long, value_name = "CAMERA")]
+    pub camera: Option<CameraSpec>,
+    /// LEDs: sim, serial:PATH, gpio [env: RIGD_LIGHTS] [default: sim]
+    #[arg(long, value_name = "LIGHTS")]
+    pub lights: Option<LightsSpec>,
+    /// File holding the bearer token [env: RIGD_TOKEN_FILE; or the token itself in RIGD_TOKEN]
+    #[arg(long, value_name = "FILE")]
+    pub token_file: Option<PathBuf>,
+    /// Captures that may wait for the rig [env: RIGD_QUEUE_SIZE] [default: 8]
+    #[arg(long, value_name = "N")]
+    pub queue_size: Option<usize>,
+    /// Longest one capture may take, e.g. 60s [env: RIGD_CAPTURE_TIMEOUT] [default: 60s]
+    #[arg(long, value_name = "DURATION", value_parser = values::parse_duration)]
+    pub capture_timeout: Option<Duration>,
+    /// Largest request body, e.g. 1MiB [env: RIGD_MAX_REQUEST_BYTES] [default: 1 MiB]
+    #[arg(long, value_name = "SIZE")]
+    pub max_request_bytes: Option<ByteSize>,
+    /// Largest upload [env: RIGD_MAX_UPLOAD_BYTES] [default: 256 MiB]
+    #[arg(long, value_name = "SIZE")]
+    pub max_upload_bytes: Option<ByteSize>,
+    /// Reconstructions run at once [env: RIGD_WORKERS] [default: 1]
+    #[arg(long, value_name = "N")]
+    pub workers: Option<usize>,
+    /// ONNX model file [env: RIGD_MODEL] [default: the shipped model]
+    #[arg(long, value_name = "FILE")]
+    pub model: Option<PathBuf>,
+}
+
+/// One source's values: everything optional.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Layer {
+    listen: Option<SocketAddr>,
+    data: Option<PathBuf>,
+    #[serde(default, deserialize_with = "values::from_str")]
+    robot_listen: Option<RobotListen>,
+    #[serde(default, deserialize_with = "values::from_str")]
+    camera: Option<CameraSpec>,
+    #[serde(default, deserialize_with = "values::from_str")]
+    lights: Option<LightsSpec>,
+    token: Option<String>,
+    token_file: Option<PathBuf>,
+    queue_size: Option<usize>,
+    #[serde(default, deserialize_with = "values::duration")]
+    capture_timeout: Option<Duration>,
+    #[serde(default, deserialize_with = "values::byte_size")]
+    max_request_bytes: Option<ByteSize>,
+    #[serde(default, deserialize_with = "values::byte_size")]
+    max_upload_bytes: Option<ByteSize>,
+    workers: Option<usize>,
+    model: Option<PathBuf>,
+}
+
+/// Each key's environment variable and flag (none: no flag).
+const NAMES: [(&str, &str, Option<&str>); 13] = [
+    ("listen", "RIGD_LISTEN", Some("--listen")),
+    ("data", "RIGD_DATA", Some("--data")),
+    ("robot_listen", "RIGD_ROBOT_LISTEN", Some("--robot-listen")),
+    ("camera", "RIGD_CAMERA", Some("--camera")),
+    ("lights", "RIGD_LIGHTS", Some("--lights")),
+    ("token", "RIGD_TOKEN", None),
+    ("token_file", "RIGD_TOKEN_FILE", Some("--token-file")),
+    ("queue_size", "RIGD_QUEUE_SIZE", Some("--queue-size")),
+    (
+        "capture_timeout",
+        "RIGD_CAPTURE_TIMEOUT",
+        Some("--capture-timeout"),
+    ),
+    (
+        "max_request_bytes",
+        "RIGD_MAX_REQUEST_BYTES",
+        Some("--max-request-bytes"),
+    ),
+    (
+        "max_upload_bytes",
+        "RIGD_MAX_UPLOAD_BYTES",
+        Some("--max-upload-bytes"),
+    ),
+    ("workers", "RIGD_WORKERS", Some("--workers")),
+    ("model", "RIGD_MODEL", Some("--model")),
+];
+
+fn env_name(key: &str) -> &'static str {
+    NAMES
+        .iter()
+        .find(|n| n.0 == key)
+        .map(|n| n.1)
+        .unwrap_or("RIGD_?")
+}
+
+fn flag_name(key: &str) -> &'static str {
+    NAMES
+        .iter()
+        .find(|n| n.0 == key)
+        .and_then(|n| n.2)
+        .unwrap_or("--?")
+}
+
+impl Layer {
+    fn from_env(env: &dyn Fn(&str) -> Option<String>) -> Result<Layer, ConfigError> {
+        fn get<T>(
+            env: &dyn Fn(&str) -> Option<String>,
+            key: &str,
+            parse: impl Fn(&str) -> Result<T, String>,
+        ) -> Result<Option<T>, ConfigError> {
+            let var = env_name(key);
+            match env(var) {
+                None => Ok(None),
+                Some(v) if v.is_empty() => Ok(None),
+                Some(v) => parse(&v).map(Some).map_err(|message| ConfigError::Invalid {
+                    origin: var.to_owned(),
+                    message,
+                }),
+            }
+        }
+        fn plain<T: std::str::FromStr>(s: &str) -> Result<T, String>
+        where
+            T::Err: std::fmt::Display,
+        {
+            s.parse::<T>().map_err(|e| format!("{s:?}: {e}"))
+        }
+        Ok(Layer {
+            listen: get(env, "listen", plain::<SocketAddr>)?,
+            data: get(env, "data", |s| Ok(PathBuf::from(s)))?,
+            robot_listen: get(env, "robot_listen", str::parse)?,
+            camera: get(env, "camera", str::parse)?,
+            lights: get(env, "lights", str::parse)?,
+            token: get(env, "token", |s| Ok(s.to_owned()))?,
+            token_file: get(env, "token_file", |s| Ok(PathBuf::from(s)))?,
+            queue_size: get(env, "queue_size", plain::<usize>)?,
+            capture_timeout: get(env, "capture_timeout", values::parse_duration)?,
+            max_request_bytes: get(env, "max_request_bytes", str::parse)?,
+            max_upload_bytes: get(env, "max_upload_bytes", str::parse)?,
+            workers: get(env, "workers", plain::<usize>)?,
+            model: get(env, "model", |s| Ok(PathBuf::from(s)))?,
+        })
+    }
+
+    fn from_args(a: &ServeArgs) -> Layer {
+        Layer {
+            listen: a.listen,
+            data: a.data.clone(),
+            robot_listen: a.robot_listen,
+            camera: a.camera.clone(),
+            lights: a.lights.clone(),
+            token: None,
+            token_file: a.token_file.clone(),
+            queue_size: a.queue_size,
+            capture_timeout: a.capture_timeout,
+            max_request_bytes: a.max_request_bytes,
+            max_upload_bytes: a.max_upload_bytes,
+            workers: a.workers,
+            model: a.model.clone(),
+        }
+    }
+
+    /// Checks ranges; `origin` names a key as this source calls it.
+    fn check(&self, origin: &dyn Fn(&str) -> String) -> Result<(), ConfigError> {
+        let bad = |key: &str, message: String| {
+            Err(ConfigError::Invalid {
+                origin: origin(key),
+                message,
+            })
+        };
+        if let Some(n) = self.queue_size
+            && !(1..=1024).contains(&n)
+        {
+            return bad("queue_size", format!("{n} is outside 1..=1024"));
+        }
+        if let Some(n) = self.workers
+            && !(1..=64).contains(&n)
+        {
+            return bad("workers", format!("{n} is outside 1..=64"));
+        }
+        if let Some(d) = self.capture_timeout
+            && (d < Duration::from_millis(100) || d > Duration::from_secs(3600))
+        {
+            return bad(
+                "capture_timeout",
+                format!("{} is outside 100ms..=1h", humantime::format_duration(d)),
+            );
+        }
+        for (key, v) in [
+            ("max_request_bytes", self.max_request_bytes),
+            ("max_upload_bytes", self.max_upload_bytes),
+        ] {
+            if v == Some(ByteSize(0)) {
+                return bad(key, "must be more than 0 bytes".into());
+            }
+        }
+        if let Some(t) = &self.token {
+            check_token(t).or_else(|m| bad("token", m))?;
+        }
+        Ok(())
+    }
+
+    /// Lays `self` over `cfg`.
+    fn apply(self, cfg: &mut Config, token_origin: &mut Option<TokenSource>) {
+        macro_rules! set {
+            ($($f:ident),*) => { $( if let Some(v) = self.$f { cfg.$f = v; } )* };
+        }
+        set!(
+            listen,
+            data,
+            camera,
+            lights,
+            queue_size,
+            capture_timeout,
+            workers
+        );
+        if let Some(r) = self.robot_listen {
+            cfg.robot_listen = r.0;
+        }
+        if let Some(b) = self.max_request_bytes {
+            cfg.max_request_bytes = b.0;
+        }
+        if let Some(b) = self.max_upload_bytes {
+            cfg.max_upload_bytes = b.0;
+        }
+        if self.model.is_some() {
+            cfg.model = self.model;
+        }
+        // Within one source a token file wins over a token; a later source wins over both.
+        if let Some(f) = self.token_file {
+            *token_origin = Some(TokenSource::File(f));
+        } else if let Some(t) = self.token {
+            *token_origin = Some(TokenSource::Value(t));
+        }
+    }
+}
+
+enum TokenSource {
+    Value(String),
+    File(PathBuf),
+}
+
+fn check_token(t: &str) -> Result<(), String> {
+    if t.len() < 16 {
+        return Err("the token must be at least 16 characters".into());
+    }
+    if t.chars().any(|c| c.is_whitespace() || c.is_control()) {
+        return Err("the token may not hold spaces or control characters".into());
+    }
+    Ok(())
+}
+
+/// The default data directory: `$XDG_DATA_HOME/rigd`, else `$HOME/.local/share/rigd`, else
+/// `./rigd-data`.
+pub fn default_data_dir(env: &dyn Fn(&str) -> Option<String>) -> PathBuf {
+    if let Some(x) = env("XDG_DATA_HOME").filter(|x| Path::new(x).is_absolute()) {
+        return PathBuf::from(x).join("rigd");
+    }
+    match env("HOME").filter(|h| !h.is_empty()) {
+        Some(h) => PathBuf::from(h).join(".local/share/rigd"),
+        None => PathBuf::from("rigd-data"),
+    }
+}
+
+impl Config {
+    /// The built-in defaults (`data` from `env`, see [`default_data_dir`]).
+    pub fn defaults(env: &dyn Fn(&str) -> Option<String>) -> Config {
+        Config {
+            listen: SocketAddr::from(([127, 0, 0, 1], 8080)),
+            data: default_data_dir(env),
+            robot_listen: Some(SocketAddr::from(([127, 0, 0, 1], 9100))),
+            camera: CameraSpec::Sim,
+            lights: LightsSpec::Sim,
+            token: None,
+            queue_size: 8,
+            capture_timeout: Duration::from_secs(60),
+            max_request_bytes: 1 << 20,
+            max_upload_bytes: 256 << 20,
+            workers: 1,
+            model: None,
+        }
+    }
+
+    /// Defaults, then the file (`args.config` or `RIGD_CONFIG`), then `env`, then `args`.
+    pub fn resolve(
+        args: &ServeArgs,
+        env: &dyn Fn(&str) -> Option<String>,
+    ) -> Result<Config, ConfigError> {
+        let mut cfg = Config::defaults(env);
+        let mut token = None;
+        let file = args.config.clone().or_else(|| {
+            env("RIGD_CONFIG")
+                .filter(|s| !s.is_empty())
+                .map(PathBuf::from)
+        });
+        if let Some(path) = &file {
+            let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+                path: path.clone(),
+                source,
+            })?;
+            let layer = parse_file(&text, path)?;
+            layer.check(&|k| format!("{}: {k}", path.display()))?;
+            layer.apply(&mut cfg, &mut token);
+        }
+        let layer = Layer::from_env(env)?;
+        layer.check(&|k| env_name(k).to_owned())?;
+        layer.apply(&mut cfg, &mut token);
+        let layer = Layer::from_args(args);
+        layer.check(&|k| flag_name(k).to_owned())?;
+        layer.apply(&mut cfg, &mut token);
+        if let Some(r) = cfg.robot_listen
+            && r == cfg.listen
+            && r.port() != 0
+        {
+            return Err(ConfigError::Invalid {
+                origin: "robot_listen".into(),
+                message: format!("{r} is also the HTTP address (listen)"),
+            });
+        }
+        cfg.token = match token {
+            None => None,
+            Some(TokenSource::Value(t)) => Some(t),
+            Some(TokenSource::File(p)) => {
+                let text = std::fs::read_to_string(&p).map_err(|source| ConfigError::Read {
+                    path: p.clone(),
+                    source,
+                })?;
+                let t = text.trim().to_owned();
+                check_token(&t).map_err(|message| ConfigError::Invalid {
+                    origin: p.display().to_string(),
+                    message,
+                })?;
+                Some(t)
+            }
+        };
+        Ok(cfg)
+    }
+
+    /// Things that are allowed but probably wrong, for the log at start.
+    pub fn warnings(&self) -> Vec<String> {
+        let mut w = Vec::new();
+        if self.token.is_none() && !self.listen.ip().is_loopback() {
+            w.push(format!(
+                "HTTP on {} without a token: anyone who can reach it can start and delete captures",
+                self.listen
+            ));
+        }
+        if let Some(r) = self.robot_listen
+            && !r.ip().is_loopback()
+        {
+            w.push(format!(
+                "the robot line server on {r} has no authentication: bind it to the robot's network only"
+            ));
+        }
+        w
+    }
+}
+
+fn parse_file(text: &str, path: &Path) -> Result<Layer, ConfigError> {
+    toml::from_str(text).map_err(|e| ConfigError::File {
+        path: path.to_owned(),
+        message: e.to_string().trim_end().to_owned(),
+    })
+}
+
+impl ServeArgs {
+    /// Resolves the configuration from these flags, the process environment and the file.
+    pub fn load(&self) -> Result<Config, ConfigError> {
+        Config::resolve(self, &|k| std::env::var(k).ok())
+    }
+}
+
+#[cfg(test)]
+mod tests;

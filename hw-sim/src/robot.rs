@@ -392,7 +392,7 @@ mod tests {
             let mut w = s;
             let mut line = String::new();
             let mut got = Vec::new();
-            let mut next = |r: &mut BufReader<TcpStream>, line: &mut String| {
+            let next = |r: &mut BufReader<TcpStream>, line: &mut String| {
                 line.clear();
                 r.read_line(line).unwrap();
                 line.trim_end().to_owned()

@@ -401,12 +401,12 @@ fn normal_matrix_inverse(lights: &[[f32; 3]]) -> Option<[[f32; 3]; 3]> {
         return None;
     }
     let mut inv = [[0f32; 3]; 3];
-    for r in 0..3 {
-        for c in 0..3 {
+    for (r, row) in inv.iter_mut().enumerate() {
+        for (c, v) in row.iter_mut().enumerate() {
             // Cofactor of (c, r) over the determinant.
             let (r1, r2) = ((c + 1) % 3, (c + 2) % 3);
             let (c1, c2) = ((r + 1) % 3, (r + 2) % 3);
-            inv[r][c] = ((a[r1][c1] * a[r2][c2] - a[r1][c2] * a[r2][c1]) / det) as f32;
+            *v = ((a[r1][c1] * a[r2][c2] - a[r1][c2] * a[r2][c1]) / det) as f32;
         }
     }
     Some(inv)

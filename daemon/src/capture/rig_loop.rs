@@ -41,7 +41,7 @@ pub(super) async fn run(sh: Arc<Shared>) {
 }
 
 enum End {
-    Finished(Result<Result<Captured, super::BoxError>, tokio::task::JoinError>),
+    Finished(Box<Result<Result<Captured, super::BoxError>, tokio::task::JoinError>>),
     TimedOut,
     Cancelled,
 }
@@ -70,7 +70,7 @@ async fn capture_one(sh: &Arc<Shared>, job: Job, slot: OwnedSemaphorePermit) {
     let timeout = sh.options.capture_timeout;
     let end = tokio::select! {
         biased;
-        r = &mut handle => End::Finished(r),
+        r = &mut handle => End::Finished(Box::new(r)),
         _ = cancel.cancelled() => End::Cancelled,
         _ = tokio::time::sleep(timeout) => End::TimedOut,
     };
@@ -82,21 +82,8 @@ async fn capture_one(sh: &Arc<Shared>, job: Job, slot: OwnedSemaphorePermit) {
     let took = started.elapsed();
     meta.timings.capture_ms = Some(took.as_millis() as u64);
     sh.book().last_capture = Some(took);
-    let mut captured = match end {
-        End::Finished(Ok(Ok(c))) => c,
-        End::Finished(Ok(Err(e))) => {
-            let f = Failure::new(FailureKind::Sequencer, error_chain(e.as_ref()));
-            sh.fail(&mut meta, f).await;
-            return;
-        }
-        End::Finished(Err(e)) => {
-            let f = Failure::new(
-                FailureKind::Sequencer,
-                format!("the sequencer panicked: {}", panic_message(e)),
-            );
-            sh.fail(&mut meta, f).await;
-            return;
-        }
+    let finished = match end {
+        End::Finished(r) => *r,
         End::TimedOut => {
             let f = Failure::new(
                 FailureKind::Timeout,
@@ -110,6 +97,22 @@ async fn capture_one(sh: &Arc<Shared>, job: Job, slot: OwnedSemaphorePermit) {
         }
         End::Cancelled => {
             let f = sh.stop_failure("while capturing");
+            sh.fail(&mut meta, f).await;
+            return;
+        }
+    };
+    let mut captured = match finished {
+        Ok(Ok(c)) => c,
+        Ok(Err(e)) => {
+            let f = Failure::new(FailureKind::Sequencer, error_chain(e.as_ref()));
+            sh.fail(&mut meta, f).await;
+            return;
+        }
+        Err(e) => {
+            let f = Failure::new(
+                FailureKind::Sequencer,
+                format!("the sequencer panicked: {}", panic_message(e)),
+            );
             sh.fail(&mut meta, f).await;
             return;
         }

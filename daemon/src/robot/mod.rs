@@ -17,7 +17,7 @@
 //! replies in [`reply`]; the daemon's README has an example session.
 //!
 //! # Layout
-//! - [`line`]: bytes to lines (terminators, length limit).
+//! - [`line`](mod@line): bytes to lines (terminators, length limit).
 //! - [`cmd`]: the commands, one file each (parse, format, apply).
 //! - [`reply`]: [`Reply`], the rig's lines (format, parse).
 //! - `connection`: one robot connection.

@@ -76,7 +76,7 @@ pub(crate) fn prune(dir: &Path, keep: &[String]) -> Result<usize> {
                 {
                     fs::remove_dir(&path).map_err(|e| Error::io(&path, e))?;
                 }
-            } else if sub != "meta.json" && !keep.iter().any(|k| *k == sub) {
+            } else if sub != "meta.json" && !keep.contains(&sub) {
                 fs::remove_file(&path).map_err(|e| Error::io(&path, e))?;
                 *removed += 1;
             }

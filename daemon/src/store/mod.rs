@@ -30,7 +30,7 @@
 //! - [`catalog`]: the SQLite catalogue, [`ListQuery`], [`Page`], [`Cursor`].
 //! - `reconcile`: bringing catalogue and folders together on start.
 //! - `atomic`: fsync, atomic replace, pruning.
-//! - [`error`]: [`Error`].
+//! - [`error`]: [`Error`], what can go wrong.
 
 mod atomic;
 pub mod catalog;

@@ -1,0 +1,268 @@
+//! Precedence (file < environment < flags), defaults and the messages of bad values.
+
+use std::collections::HashMap;
+
+use clap::Parser;
+
+use super::*;
+
+#[derive(Parser)]
+struct Cmd {
+    #[command(flatten)]
+    serve: ServeArgs,
+}
+
+fn args(flags: &[&str]) -> ServeArgs {
+    let mut v = vec!["rigd"];
+    v.extend_from_slice(flags);
+    Cmd::try_parse_from(v).unwrap().serve
+}
+
+fn resolve(flags: &[&str], env: &[(&str, &str)]) -> Result<Config, ConfigError> {
+    let env: HashMap<String, String> = env
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect();
+    Config::resolve(&args(flags), &|k| env.get(k).cloned())
+}
+
+fn write(dir: &tempfile::TempDir, name: &str, text: &str) -> String {
+    let p = dir.path().join(name);
+    std::fs::write(&p, text).unwrap();
+    p.display().to_string()
+}
+
+#[test]
+fn defaults_are_the_documented_ones() {
+    let c = resolve(&[], &[("HOME", "/home/op")]).unwrap();
+    assert_eq!(c.listen.to_string(), "127.0.0.1:8080");
+    assert_eq!(c.robot_listen.unwrap().to_string(), "127.0.0.1:9100");
+    assert_eq!(c.data, PathBuf::from("/home/op/.local/share/rigd"));
+    assert_eq!(
+        (c.camera.clone(), c.lights.clone()),
+        (CameraSpec::Sim, LightsSpec::Sim)
+    );
+    assert_eq!((c.queue_size, c.workers), (8, 1));
+    assert_eq!(c.capture_timeout, Duration::from_secs(60));
+    assert_eq!(
+        (c.max_request_bytes, c.max_upload_bytes),
+        (1 << 20, 256 << 20)
+    );
+    assert_eq!((c.token.clone(), c.model.clone()), (None, None));
+    assert!(c.warnings().is_empty());
+    let c = resolve(&[], &[("XDG_DATA_HOME", "/srv/x"), ("HOME", "/home/op")]).unwrap();
+    assert_eq!(c.data, PathBuf::from("/srv/x/rigd"));
+}
+
+#[test]
+fn file_then_environment_then_flags() {
+    let d = tempfile::tempdir().unwrap();
+    let file = write(
+        &d,
+        "rigd.toml",
+        r#"
+listen = "0.0.0.0:1000"
+camera = "aravis:Basler-1"
+lights = "serial:/dev/ttyACM0"
+queue_size = 3
+capture_timeout = "90s"
+max_upload_bytes = "64 MiB"
+robot_listen = "off"
+token = "0123456789abcdef-file"
+"#,
+    );
+    let env = [
+        ("RIGD_LISTEN", "127.0.0.1:2000"),
+        ("RIGD_QUEUE_SIZE", "5"),
+        ("RIGD_TOKEN", "0123456789abcdef-env"),
+    ];
+    let flags = [
+        "--config",
+        file.as_str(),
+        "--listen",
+        "127.0.0.1:3000",
+        "--camera",
+        "v4l2",
+    ];
+
+    let c = resolve(&flags, &env).unwrap();
+    assert_eq!(
+        c.listen.to_string(),
+        "127.0.0.1:3000",
+        "a flag beats env and file"
+    );
+    assert_eq!(c.queue_size, 5, "env beats file");
+    assert_eq!(c.camera, CameraSpec::V4l2 { device: None });
+    assert_eq!(
+        c.lights,
+        LightsSpec::Serial("/dev/ttyACM0".into()),
+        "file beats default"
+    );
+    assert_eq!(c.capture_timeout, Duration::from_secs(90));
+    assert_eq!(c.max_upload_bytes, 64 << 20);
+    assert_eq!(c.robot_listen, None);
+    assert_eq!(c.token.as_deref(), Some("0123456789abcdef-env"));
+
+    let c = resolve(&["--config", &file], &env).unwrap();
+    assert_eq!(c.listen.to_string(), "127.0.0.1:2000", "env beats file");
+    let c = resolve(&["--config", &file], &[]).unwrap();
+    assert_eq!(c.listen.to_string(), "0.0.0.0:1000");
+    assert_eq!(
+        c.camera,
+        CameraSpec::Aravis {
+            device: Some("Basler-1".into())
+        }
+    );
+    assert_eq!(c.token.as_deref(), Some("0123456789abcdef-file"));
+
+    // RIGD_CONFIG names the file when no flag does; the flag wins over it.
+    let other = write(&d, "other.toml", "workers = 2\n");
+    let c = resolve(&[], &[("RIGD_CONFIG", &file)]).unwrap();
+    assert_eq!(c.queue_size, 3);
+    let c = resolve(&["--config", &other], &[("RIGD_CONFIG", &file)]).unwrap();
+    assert_eq!((c.queue_size, c.workers), (8, 2));
+}
+
+#[test]
+fn a_token_file_is_read_and_trimmed() {
+    let d = tempfile::tempdir().unwrap();
+    let tok = write(&d, "token", "  s3cret-s3cret-s3cret\n");
+    let c = resolve(
+        &["--token-file", &tok],
+        &[("RIGD_TOKEN", "another-token-of-16")],
+    )
+    .unwrap();
+    assert_eq!(
+        c.token.as_deref(),
+        Some("s3cret-s3cret-s3cret"),
+        "the flag beats env"
+    );
+    let short = write(&d, "short", "abc\n");
+    let e = resolve(&["--token-file", &short], &[])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("short") && e.contains("at least 16"), "{e}");
+    let e = resolve(&["--token-file", "/nonexistent/token"], &[])
+        .unwrap_err()
+        .to_string();
+    assert!(e.starts_with("/nonexistent/token: "), "{e}");
+}
+
+#[test]
+fn bad_values_name_their_source() {
+    let d = tempfile::tempdir().unwrap();
+    let cases: [(&str, &str); 5] = [
+        (
+            "queue_size = 0\n",
+            "rigd.toml: queue_size: 0 is outside 1..=1024",
+        ),
+        ("listn = \"127.0.0.1:1\"\n", "unknown field `listn`"),
+        ("camera = \"usb\"\n", "unknown camera \"usb\""),
+        ("capture_timeout = \"soon\"\n", "is not a duration"),
+        ("workers = \"two\"\n", "invalid type"),
+    ];
+    for (text, needle) in cases {
+        let f = write(&d, "rigd.toml", text);
+        let e = resolve(&["--config", &f], &[]).unwrap_err().to_string();
+        assert!(e.contains(needle), "{text:?}: {e}");
+        assert!(e.contains("rigd.toml"), "{e}");
+    }
+    let f = write(&d, "rigd.toml", "queue_size = 4\n\nlights = \"serial\"\n");
+    let e = resolve(&["--config", &f], &[]).unwrap_err().to_string();
+    assert!(e.contains("line 3") && e.contains("needs a port"), "{e}");
+
+    let e = resolve(&[], &[("RIGD_WORKERS", "lots")])
+        .unwrap_err()
+        .to_string();
+    assert!(e.starts_with("RIGD_WORKERS: \"lots\": "), "{e}");
+    let e = resolve(&[], &[("RIGD_CAMERA", "usb")])
+        .unwrap_err()
+        .to_string();
+    assert!(e.starts_with("RIGD_CAMERA: unknown camera"), "{e}");
+    let e = resolve(&[], &[("RIGD_LISTEN", "localhost")])
+        .unwrap_err()
+        .to_string();
+    assert!(e.starts_with("RIGD_LISTEN: \"localhost\""), "{e}");
+    let e = resolve(&[], &[("RIGD_TOKEN", "short")])
+        .unwrap_err()
+        .to_string();
+    assert_eq!(e, "RIGD_TOKEN: the token must be at least 16 characters");
+    let e = resolve(&["--queue-size", "0"], &[])
+        .unwrap_err()
+        .to_string();
+    assert_eq!(e, "--queue-size: 0 is outside 1..=1024");
+    let e = resolve(&["--listen", "127.0.0.1:9100"], &[])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("also the HTTP address"), "{e}");
+    let e = resolve(&[], &[("RIGD_CONFIG", "/nonexistent.toml")])
+        .unwrap_err()
+        .to_string();
+    assert!(e.starts_with("/nonexistent.toml: "), "{e}");
+
+    // Flags are checked by clap with the same parsers.
+    for (flags, needle) in [
+        (&["--camera", "usb"][..], "unknown camera"),
+        (&["--lights", "serial"][..], "needs a port"),
+        (&["--listen", "8080"][..], "--listen"),
+        (&["--capture-timeout", "forever"][..], "not a duration"),
+        (&["--max-upload-bytes", "1 TB"][..], "unknown unit"),
+    ] {
+        let mut v = vec!["rigd"];
+        v.extend_from_slice(flags);
+        let e = Cmd::try_parse_from(v).err().expect("refused").to_string();
+        assert!(e.contains(needle), "{flags:?}: {e}");
+    }
+}
+
+#[test]
+fn open_addresses_without_a_token_warn() {
+    let c = resolve(
+        &[
+            "--listen",
+            "0.0.0.0:8080",
+            "--robot-listen",
+            "10.0.0.5:9100",
+        ],
+        &[],
+    )
+    .unwrap();
+    let w = c.warnings();
+    assert_eq!(w.len(), 2, "{w:?}");
+    assert!(w[0].contains("without a token"));
+    assert!(w[1].contains("no authentication"));
+}
+
+#[test]
+fn the_example_configuration_holds_every_key_and_loads() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/rigd.toml");
+    let text = std::fs::read_to_string(path).unwrap();
+    for (key, _, _) in NAMES {
+        assert!(
+            text.lines().any(|l| l
+                .trim_start_matches(['#', ' '])
+                .starts_with(&format!("{key} ="))),
+            "deploy/rigd.toml does not show {key}"
+        );
+    }
+    // With every commented example uncommented (where the key is not set already), the
+    // file is still a valid configuration: the examples are real values.
+    let key_of = |l: &str| l.split(" = ").next().unwrap_or("").to_owned();
+    let active: Vec<String> = text
+        .lines()
+        .filter(|l| !l.starts_with('#') && l.contains(" = "))
+        .map(key_of)
+        .collect();
+    let all: String = text
+        .lines()
+        .map(|l| match l.strip_prefix("# ") {
+            Some(r) if r.contains(" = ") && !active.contains(&key_of(r)) => r,
+            _ => l,
+        })
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let layer = parse_file(&all, Path::new("rigd.toml")).unwrap();
+    layer.check(&|k| k.to_owned()).unwrap();
+    let c = resolve(&["--config", path], &[]).unwrap();
+    assert_eq!(c.data, PathBuf::from("/var/lib/rigd"));
+}

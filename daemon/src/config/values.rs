@@ -1,0 +1,278 @@
+//! The configuration's value types, each parsed the same way from TOML, environment and
+//! flags (`FromStr`), with messages that say what is accepted.
+
+use std::fmt;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::str::FromStr;
+
+use serde::Deserialize;
+
+/// Which camera backend to use.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum CameraSpec {
+    /// The simulated camera (renders the simulated scene).
+    Sim,
+    /// A GenICam camera through aravis (GigE Vision, USB3 Vision); the first one found, or
+    /// the one with this device id.
+    Aravis {
+        /// Aravis device id, e.g. `Basler-21234567`.
+        device: Option<String>,
+    },
+    /// Aravis's simulated GigE Vision camera, serving rendered frames over the real protocol.
+    AravisSim,
+    /// A UVC camera through V4L2; `/dev/video0` unless given.
+    V4l2 {
+        /// Device node.
+        device: Option<PathBuf>,
+    },
+}
+
+impl FromStr for CameraSpec {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (kind, arg) = match s.split_once(':') {
+            Some((k, a)) => (k, Some(a)),
+            None => (s, None),
+        };
+        let arg = arg.filter(|a| !a.is_empty());
+        Ok(match (kind, arg) {
+            ("sim", None) => CameraSpec::Sim,
+            ("aravis-sim", None) => CameraSpec::AravisSim,
+            ("aravis", d) => CameraSpec::Aravis {
+                device: d.map(str::to_owned),
+            },
+            ("v4l2", d) => CameraSpec::V4l2 {
+                device: d.map(PathBuf::from),
+            },
+            ("sim" | "aravis-sim", Some(_)) => {
+                return Err(format!("camera {s:?}: {kind} takes no argument"));
+            }
+            _ => {
+                return Err(format!(
+                    "unknown camera {s:?} (expected sim, aravis[:DEVICE-ID], aravis-sim or v4l2[:/dev/videoN])"
+                ));
+            }
+        })
+    }
+}
+
+impl fmt::Display for CameraSpec {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            CameraSpec::Sim => f.write_str("sim"),
+            CameraSpec::AravisSim => f.write_str("aravis-sim"),
+            CameraSpec::Aravis { device: None } => f.write_str("aravis"),
+            CameraSpec::Aravis { device: Some(d) } => write!(f, "aravis:{d}"),
+            CameraSpec::V4l2 { device: None } => f.write_str("v4l2"),
+            CameraSpec::V4l2 { device: Some(d) } => write!(f, "v4l2:{}", d.display()),
+        }
+    }
+}
+
+/// Which LED backend to use.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum LightsSpec {
+    /// The simulated LED controller (the firmware's logic behind a pseudo-terminal).
+    Sim,
+    /// The LED controller on this serial port (USB CDC, VID:PID 1209:0001).
+    Serial(PathBuf),
+    /// LEDs on the Raspberry Pi's GPIO pins, timed by the host.
+    Gpio,
+}
+
+impl FromStr for LightsSpec {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.split_once(':') {
+            None if s == "sim" => Ok(LightsSpec::Sim),
+            None if s == "gpio" => Ok(LightsSpec::Gpio),
+            None if s == "serial" => {
+                Err("lights \"serial\" needs a port: serial:/dev/ttyACM0 (or the udev link)".into())
+            }
+            Some(("serial", p)) if !p.is_empty() => Ok(LightsSpec::Serial(PathBuf::from(p))),
+            Some(("serial", _)) => Err("lights \"serial:\" needs a port after the colon".into()),
+            _ => Err(format!(
+                "unknown lights {s:?} (expected sim, serial:PATH or gpio)"
+            )),
+        }
+    }
+}
+
+impl fmt::Display for LightsSpec {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            LightsSpec::Sim => f.write_str("sim"),
+            LightsSpec::Serial(p) => write!(f, "serial:{}", p.display()),
+            LightsSpec::Gpio => f.write_str("gpio"),
+        }
+    }
+}
+
+/// The robot server's address, or `off`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RobotListen(pub Option<SocketAddr>);
+
+impl FromStr for RobotListen {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s == "off" {
+            return Ok(RobotListen(None));
+        }
+        s.parse()
+            .map(|a| RobotListen(Some(a)))
+            .map_err(|_| format!("{s:?} is not ADDRESS:PORT (e.g. 127.0.0.1:9100) or off"))
+    }
+}
+
+/// A size in bytes: `1048576`, `1 MiB`, `512KiB`, `2GB` (KiB/MiB/GiB are powers of 1024,
+/// kB/MB/GB of 1000).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub struct ByteSize(pub u64);
+
+impl FromStr for ByteSize {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let t = s.trim();
+        let split = t.find(|c: char| !c.is_ascii_digit()).unwrap_or(t.len());
+        let (num, unit) = t.split_at(split);
+        let n: u64 = num
+            .parse()
+            .map_err(|_| format!("{s:?} is not a size (e.g. 1048576, 16 MiB, 1GB)"))?;
+        let mult: u64 = match unit.trim() {
+            "" | "B" => 1,
+            "KiB" => 1 << 10,
+            "MiB" => 1 << 20,
+            "GiB" => 1 << 30,
+            "kB" | "KB" => 1_000,
+            "MB" => 1_000_000,
+            "GB" => 1_000_000_000,
+            u => {
+                return Err(format!(
+                    "{s:?}: unknown unit {u:?} (B, KiB, MiB, GiB, kB, MB, GB)"
+                ));
+            }
+        };
+        n.checked_mul(mult)
+            .map(ByteSize)
+            .ok_or_else(|| format!("{s:?} is too large"))
+    }
+}
+
+impl fmt::Display for ByteSize {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let n = self.0;
+        for (unit, size) in [("GiB", 1u64 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)] {
+            if n >= size && n.is_multiple_of(size) {
+                return write!(f, "{} {unit}", n / size);
+            }
+        }
+        write!(f, "{n}")
+    }
+}
+
+/// Deserialises any `FromStr` type from a TOML string.
+pub(super) fn from_str<'de, D, T>(d: D) -> Result<Option<T>, D::Error>
+where
+    D: serde::Deserializer<'de>,
+    T: FromStr<Err = String>,
+{
+    let s = String::deserialize(d)?;
+    s.parse().map(Some).map_err(serde::de::Error::custom)
+}
+
+/// A size from a TOML integer or string.
+pub(super) fn byte_size<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> Result<Option<ByteSize>, D::Error> {
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Raw {
+        N(u64),
+        S(String),
+    }
+    match Raw::deserialize(d)? {
+        Raw::N(n) => Ok(Some(ByteSize(n))),
+        Raw::S(s) => s.parse().map(Some).map_err(serde::de::Error::custom),
+    }
+}
+
+/// A duration from a TOML string (`30s`, `2m`, `1m 30s`).
+pub(super) fn duration<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> Result<Option<std::time::Duration>, D::Error> {
+    let s = String::deserialize(d)?;
+    parse_duration(&s)
+        .map(Some)
+        .map_err(serde::de::Error::custom)
+}
+
+pub(super) fn parse_duration(s: &str) -> Result<std::time::Duration, String> {
+    humantime::parse_duration(s)
+        .map_err(|e| format!("{s:?} is not a duration like 30s or 2m ({e})"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn specs_round_trip_and_explain_themselves() {
+        for s in [
+            "sim",
+            "aravis",
+            "aravis:Basler-123",
+            "aravis-sim",
+            "v4l2",
+            "v4l2:/dev/video2",
+        ] {
+            assert_eq!(s.parse::<CameraSpec>().unwrap().to_string(), s);
+        }
+        let e = "usb".parse::<CameraSpec>().unwrap_err();
+        assert!(e.contains("expected sim, aravis"), "{e}");
+        assert!("sim:x".parse::<CameraSpec>().is_err());
+        for s in ["sim", "gpio", "serial:/dev/ttyACM0"] {
+            assert_eq!(s.parse::<LightsSpec>().unwrap().to_string(), s);
+        }
+        assert!(
+            "serial"
+                .parse::<LightsSpec>()
+                .unwrap_err()
+                .contains("needs a port")
+        );
+        assert!(
+            "leds"
+                .parse::<LightsSpec>()
+                .unwrap_err()
+                .contains("sim, serial:PATH or gpio")
+        );
+        assert_eq!("off".parse::<RobotListen>().unwrap(), RobotListen(None));
+        assert!(
+            "9100"
+                .parse::<RobotListen>()
+                .unwrap_err()
+                .contains("ADDRESS:PORT")
+        );
+    }
+
+    #[test]
+    fn sizes() {
+        assert_eq!("1048576".parse::<ByteSize>().unwrap(), ByteSize(1 << 20));
+        assert_eq!("16 MiB".parse::<ByteSize>().unwrap(), ByteSize(16 << 20));
+        assert_eq!("2GB".parse::<ByteSize>().unwrap(), ByteSize(2_000_000_000));
+        assert_eq!(ByteSize(256 << 20).to_string(), "256 MiB");
+        assert!(
+            "12 parsecs"
+                .parse::<ByteSize>()
+                .unwrap_err()
+                .contains("unknown unit")
+        );
+        assert!("-1".parse::<ByteSize>().is_err());
+        assert!(
+            "99999999999 GiB"
+                .parse::<ByteSize>()
+                .unwrap_err()
+                .contains("too large")
+        );
+    }
+}
