@@ -33,7 +33,7 @@ pub mod traits;
 
 pub use event::Event;
 pub use scheduler::{RigStatus, Scheduler, SchedulerOptions};
-pub use ticket::{CancelError, Progress, SubmitError, Ticket};
+pub use ticket::{CancelError, Progress, ReconstructError, SubmitError, Ticket};
 pub use traits::{
     BoxError, BoxFuture, Captured, FrameInfo, FrameSink, Reconstruction, Reconstructor, Sequencer,
 };

@@ -12,8 +12,8 @@ use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
 
-use super::ticket::{CancelError, Progress, SubmitError, Ticket};
-use super::{Event, Reconstructor, Sequencer, rig_loop};
+use super::ticket::{CancelError, Progress, ReconstructError, SubmitError, Ticket};
+use super::{Event, Reconstruction, Reconstructor, Sequencer, rig_loop};
 use crate::store::{
     self, CaptureId, CaptureMeta, CaptureRequest, CaptureState, Failure, FailureKind, Store,
     Timestamp, Trigger,
@@ -146,6 +146,57 @@ impl Scheduler {
     /// The store the scheduler writes to.
     pub fn store(&self) -> &Arc<Store> {
         &self.shared.store
+    }
+
+    /// The solver behind the scheduler.
+    pub fn reconstructor(&self) -> &Arc<dyn Reconstructor> {
+        &self.shared.reconstructor
+    }
+
+    /// Reconstructs a stack that did not come from the rig (an upload), on the same worker
+    /// pool as the captures, so that uploads and captures share the CPU budget.
+    pub async fn reconstruct(
+        &self,
+        mut stack: rig_diligent::Stack,
+        solver: Option<String>,
+    ) -> Result<Reconstruction, ReconstructError> {
+        let sh = &self.shared;
+        if let Some(s) = &solver {
+            let known = sh.reconstructor.solvers();
+            if !known.contains(s) {
+                return Err(ReconstructError::Invalid(format!(
+                    "unknown solver {s:?} (known: {})",
+                    known.join(", ")
+                )));
+            }
+        }
+        stack
+            .validate()
+            .map_err(|e| ReconstructError::Invalid(e.to_string()))?;
+        let _worker = tokio::select! {
+            p = sh.workers.clone().acquire_owned() => p.expect("workers never close"),
+            _ = sh.stop.cancelled() => return Err(ReconstructError::ShuttingDown),
+        };
+        let rec = sh.reconstructor.clone();
+        let want = (stack.height(), stack.width(), 3);
+        let r = tokio::task::spawn_blocking(move || rec.reconstruct(&stack, solver.as_deref()))
+            .await
+            .map_err(|e| {
+                ReconstructError::Failed(format!(
+                    "the solver panicked: {}",
+                    rig_loop::panic_message(e)
+                ))
+            })?
+            .map_err(|e| ReconstructError::Failed(rig_loop::error_chain(e.as_ref())))?;
+        if r.normals.dim() != want {
+            return Err(ReconstructError::Failed(format!(
+                "the solver returned a {:?} map for a {}x{} stack",
+                r.normals.shape(),
+                want.0,
+                want.1
+            )));
+        }
+        Ok(r)
     }
 
     /// Events from now on: every state change and every frame.

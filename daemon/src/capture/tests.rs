@@ -544,3 +544,45 @@ async fn a_panicking_sequencer_is_a_failed_capture() {
         assert!(e.message.contains("driver bug"), "{}", e.message);
     }
 }
+
+#[tokio::test(start_paused = true)]
+async fn uploads_are_reconstructed_on_the_worker_pool() {
+    let r = rig(
+        FakeSequencer::new(),
+        FakeReconstructor::new(),
+        SchedulerOptions::default(),
+    );
+    let (gt, mask) = fake::sphere(20, 20);
+    let mut stack = rig_diligent::Stack {
+        names: Vec::new(),
+        frames: Vec::new(),
+        lights: Vec::new(),
+        intensities: Vec::new(),
+        mask: mask.clone(),
+        dark: None,
+    };
+    for k in 0..6u16 {
+        let l = fake::ring_light(k, 6);
+        stack.names.push(format!("{:03}.png", k + 1));
+        stack
+            .frames
+            .push(ndarray::Array3::from_shape_fn((20, 20, 3), |(y, x, _)| {
+                (gt[[y, x, 0]] * l[0] + gt[[y, x, 1]] * l[1] + gt[[y, x, 2]] * l[2]).max(0.0)
+            }));
+        stack.lights.push(l);
+        stack.intensities.push([1.0; 3]);
+    }
+    let out = r.sched.reconstruct(stack.clone(), None).await.unwrap();
+    let e = rig_diligent::ErrorStats::compare(&out.normals, &gt, &mask).unwrap();
+    assert!(e.mean_deg < 0.1, "{e:?}");
+    let err = r
+        .sched
+        .reconstruct(stack.clone(), Some("magic".into()))
+        .await
+        .unwrap_err();
+    assert!(matches!(err, ReconstructError::Invalid(_)), "{err}");
+    stack.lights.pop();
+    let err = r.sched.reconstruct(stack, None).await.unwrap_err();
+    assert!(err.to_string().contains("light directions"), "{err}");
+    assert_eq!(r.seq.calls(), 0, "no capture was involved");
+}

@@ -118,3 +118,18 @@ impl Ticket {
         Ticket { meta, progress }
     }
 }
+
+/// Why [`crate::capture::Scheduler::reconstruct`] gave no normal map.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ReconstructError {
+    /// The stack or the solver name is unusable.
+    #[error("invalid reconstruction request: {0}")]
+    Invalid(String),
+    /// The solver failed.
+    #[error("reconstruction failed: {0}")]
+    Failed(String),
+    /// The daemon is stopping.
+    #[error("rigd is shutting down")]
+    ShuttingDown,
+}
