@@ -3,6 +3,9 @@
 //!
 //! # Layout
 //! - [`leds`]: [`leds::LedPanel`], which LEDs are lit now (controller -> camera).
-//! - (being built: renderer, controller, camera, robot, dataset)
+//! - [`render`]: the renderer (shapes, BRDFs, lights, shadows, sensor).
+//! - [`dataset`]: `rig-sim dataset`, training shards for the network.
 
+pub mod dataset;
 pub mod leds;
+pub mod render;
