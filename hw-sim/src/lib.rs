@@ -4,8 +4,18 @@
 //! # Layout
 //! - [`leds`]: [`leds::LedPanel`], which LEDs are lit now (controller -> camera).
 //! - [`render`]: the renderer (shapes, BRDFs, lights, shadows, sensor).
-//! - [`dataset`]: `rig-sim dataset`, training shards for the network.
+//! - [`scenes`]: scene files (TOML/JSON) and the built-in named scenes ([`scenes::World`]).
+//! - [`rig`]: the rig's LED geometry ([`rig::Rig`], built-in `rig16`, TOML files).
+//! - [`lightset`]: the lights of a render: a rig, `dense96`, or light files.
+//! - [`camera`]: [`camera::SimCamera`], frames lit by what the LED panel has on.
+//! - [`render_cmd`]: `rig-sim render`: a DiLiGenT folder with the ground truth.
+//! - [`dataset`]: `rig-sim dataset`: training shards for the network.
 
+pub mod camera;
 pub mod dataset;
 pub mod leds;
+pub mod lightset;
 pub mod render;
+pub mod render_cmd;
+pub mod rig;
+pub mod scenes;

@@ -6,6 +6,12 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 
 use rig_sim::dataset::{self, DatasetConfig, lights::Layout};
+use rig_sim::lightset::LightSet;
+use rig_sim::render::material::PRESETS;
+use rig_sim::render::sensor::SENSOR_PRESETS;
+use rig_sim::render::{RenderOptions, Sensor};
+use rig_sim::render_cmd::{self, RenderJob};
+use rig_sim::scenes::{self, SceneFile};
 
 #[derive(Parser)]
 #[command(
@@ -22,6 +28,46 @@ struct Cli {
 enum Command {
     /// Write training shards for the network (format rig-sim-dataset/1).
     Dataset(DatasetArgs),
+    /// Render a scene into a DiLiGenT folder with Normal_gt.npy and depth_gt.npy.
+    Render(RenderArgs),
+    /// List the built-in scenes, or print one as a scene file.
+    Scenes {
+        /// Print this scene as TOML (a starting point for your own).
+        #[arg(long)]
+        print: Option<String>,
+    },
+    /// List the material presets.
+    Materials,
+    /// Print the built-in rig as a rig file.
+    Rig,
+}
+
+#[derive(clap::Args)]
+struct RenderArgs {
+    /// A built-in scene name (see `rig-sim scenes`) or a scene file (.toml or .json).
+    #[arg(long)]
+    scene: String,
+    /// rig16, dense96, a rig file (.toml), a Relight .lp or a light_directions.txt.
+    #[arg(long, default_value = "rig16")]
+    lights: String,
+    /// Image size in pixels (square).
+    #[arg(long, default_value_t = 256)]
+    size: usize,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Sensor preset: ideal, mv8, mv12, mono12, sci16.
+    #[arg(long, default_value = "ideal")]
+    sensor: String,
+    /// Exposure in milliseconds (10 ms: a white surface facing a unit light reads 0.8).
+    #[arg(long, default_value_t = 10.0)]
+    exposure_ms: f32,
+    /// Noise seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// No cast shadows.
+    #[arg(long)]
+    no_shadows: bool,
 }
 
 #[derive(clap::Args)]
@@ -128,8 +174,74 @@ fn dataset(a: DatasetArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn render(a: RenderArgs) -> anyhow::Result<()> {
+    anyhow::ensure!((1..=8192).contains(&a.size), "--size must lie in 1..=8192");
+    let world = SceneFile::load(&a.scene)?.build()?;
+    let lights = LightSet::load(&a.lights)?;
+    let sensor = Sensor::preset(&a.sensor).with_context(|| {
+        format!(
+            "no sensor preset {:?} (known: {})",
+            a.sensor,
+            SENSOR_PRESETS.join(", ")
+        )
+    })?;
+    let job = RenderJob {
+        world,
+        lights,
+        size: a.size,
+        sensor,
+        exposure_s: a.exposure_ms * 1e-3,
+        seed: a.seed,
+        options: RenderOptions {
+            cast_shadows: !a.no_shadows,
+            ..RenderOptions::default()
+        },
+    };
+    let t0 = std::time::Instant::now();
+    let out = render_cmd::render(&job);
+    render_cmd::write(&a.out, &job, &out)?;
+    println!(
+        "rendered {} frames of {}x{} ({} object pixels) into {} in {:.2} s",
+        out.stack.len(),
+        a.size,
+        a.size,
+        out.stack.mask_pixels(),
+        a.out.display(),
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Dataset(a) => dataset(a),
+        Command::Render(a) => render(a),
+        Command::Scenes { print: Some(name) } => {
+            let s =
+                scenes::builtin(&name).with_context(|| format!("no built-in scene {name:?}"))?;
+            print!("{}", toml::to_string(&s)?);
+            Ok(())
+        }
+        Command::Scenes { print: None } => {
+            for name in scenes::BUILTIN {
+                println!("{name:18} {}", scenes::builtin(name).expect("listed").about);
+            }
+            Ok(())
+        }
+        Command::Materials => {
+            for p in PRESETS {
+                println!(
+                    "{:18} {:8} {}",
+                    p.name,
+                    format!("{:?}", p.class).to_lowercase(),
+                    p.about
+                );
+            }
+            Ok(())
+        }
+        Command::Rig => {
+            print!("{}", toml::to_string(&rig_sim::rig::rig16_config())?);
+            Ok(())
+        }
     }
 }

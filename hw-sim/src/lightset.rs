@@ -1,0 +1,198 @@
+//! The lights of a render: the rig's LEDs (near point lights) or directional lights.
+//!
+//! Named sets: `rig16` (the built-in 16-LED rig, [`crate::rig::Rig::rig16`]) and `dense96`
+//! (96 directional lights on a DiLiGenT-like 12 x 8 grid, intensities 1 +- 20 %). Files:
+//! `*.toml` is a rig; `*.lp` a Relight light file; anything else a `light_directions.txt`,
+//! with `light_intensities.txt` beside it if there is one.
+
+use std::path::Path;
+
+use crate::dataset::lights::dense96;
+use crate::render::Light;
+use crate::render::math::V3;
+use crate::render::rng::Rng;
+use crate::rig::{Rig, RigError};
+
+/// What can go wrong loading lights.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum LightsError {
+    /// A rig file's problem.
+    #[error(transparent)]
+    Rig(#[from] RigError),
+    /// A light file's problem.
+    #[error(transparent)]
+    File(#[from] rig_diligent::Error),
+    /// Neither a name nor a file.
+    #[error("no light set {0:?} (named: rig16, dense96) and no such file")]
+    Unknown(String),
+    /// Counts disagree or values are unusable.
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// A set of lights.
+#[derive(Clone, Debug, PartialEq)]
+pub enum LightSet {
+    /// LEDs at their positions.
+    Rig(Rig),
+    /// Lights at infinity.
+    Directional {
+        /// Name (or file).
+        name: String,
+        /// Unit directions toward the lights.
+        directions: Vec<[f32; 3]>,
+        /// RGB intensities.
+        intensities: Vec<[f32; 3]>,
+    },
+}
+
+impl LightSet {
+    /// The set called `spec`, or read from the file at `spec`.
+    pub fn load(spec: &str) -> Result<LightSet, LightsError> {
+        match spec {
+            "rig16" => return Ok(LightSet::Rig(Rig::rig16())),
+            "dense96" => {
+                let mut rng = Rng::new(96);
+                let directions: Vec<[f32; 3]> = dense96().iter().map(|d| d.to_array()).collect();
+                let intensities = directions
+                    .iter()
+                    .map(|_| [rng.range(0.8, 1.2); 3])
+                    .collect();
+                return Ok(LightSet::Directional {
+                    name: "dense96".into(),
+                    directions,
+                    intensities,
+                });
+            }
+            _ => {}
+        }
+        let path = Path::new(spec);
+        if !path.exists() {
+            return Err(LightsError::Unknown(spec.into()));
+        }
+        let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
+        if ext == "toml" {
+            return Ok(LightSet::Rig(Rig::load(path)?));
+        }
+        let directions: Vec<[f32; 3]> = if ext == "lp" {
+            rig_diligent::lightfile::read_lp(path)?
+                .into_iter()
+                .map(|e| e.direction)
+                .collect()
+        } else {
+            rig_diligent::lightfile::read_triples(path)?
+        };
+        let beside = path.with_file_name("light_intensities.txt");
+        let intensities = if ext != "lp" && beside.exists() && beside != path {
+            rig_diligent::lightfile::read_triples(&beside)?
+        } else {
+            vec![[1.0; 3]; directions.len()]
+        };
+        if intensities.len() != directions.len() || directions.is_empty() {
+            return Err(LightsError::Invalid(format!(
+                "{}: {} directions and {} intensities",
+                spec,
+                directions.len(),
+                intensities.len()
+            )));
+        }
+        let directions = directions
+            .into_iter()
+            .map(|d| {
+                let v = V3::from_array(d);
+                if v.length() < 1e-6 {
+                    Err(LightsError::Invalid(format!(
+                        "{spec}: a zero light direction"
+                    )))
+                } else {
+                    Ok(v.normalize().to_array())
+                }
+            })
+            .collect::<Result<_, _>>()?;
+        Ok(LightSet::Directional {
+            name: spec.into(),
+            directions,
+            intensities,
+        })
+    }
+
+    /// Number of lights.
+    pub fn len(&self) -> usize {
+        match self {
+            LightSet::Rig(r) => r.len(),
+            LightSet::Directional { directions, .. } => directions.len(),
+        }
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Light `i` at full output.
+    pub fn light(&self, i: usize) -> Light {
+        match self {
+            LightSet::Rig(r) => r.light(i, 1.0),
+            LightSet::Directional {
+                directions,
+                intensities,
+                ..
+            } => Light::directional(directions[i], intensities[i]),
+        }
+    }
+
+    /// Directions and intensities as seen from `target` (for the light files).
+    pub fn nominal(&self, target: V3) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
+        match self {
+            LightSet::Rig(r) => (r.directions(target), r.intensities(target)),
+            LightSet::Directional {
+                directions,
+                intensities,
+                ..
+            } => (directions.clone(), intensities.clone()),
+        }
+    }
+
+    /// Its name.
+    pub fn name(&self) -> &str {
+        match self {
+            LightSet::Rig(r) => &r.name,
+            LightSet::Directional { name, .. } => name,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn named_and_file_sets() {
+        assert_eq!(LightSet::load("rig16").unwrap().len(), 16);
+        let d = LightSet::load("dense96").unwrap();
+        assert_eq!(d.len(), 96);
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("light_directions.txt");
+        std::fs::write(&p, "0 0 2\n0.5 0 0.8\n").unwrap();
+        let s = LightSet::load(p.to_str().unwrap()).unwrap();
+        assert_eq!(s.nominal(V3::ZERO).0[0], [0.0, 0.0, 1.0]);
+        std::fs::write(dir.path().join("light_intensities.txt"), "1 1 1\n").unwrap();
+        assert!(matches!(
+            LightSet::load(p.to_str().unwrap()),
+            Err(LightsError::Invalid(_))
+        ));
+        assert!(matches!(
+            LightSet::load("nope"),
+            Err(LightsError::Unknown(_))
+        ));
+        // The real DiLiGenT layout loads too.
+        let ball = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../shared/data/diligent-ball/light_directions.txt"
+        );
+        if Path::new(ball).exists() {
+            assert_eq!(LightSet::load(ball).unwrap().len(), 96);
+        }
+    }
+}

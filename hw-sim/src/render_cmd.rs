@@ -1,0 +1,175 @@
+//! `rig-sim render`: a scene under a light set, through the sensor, written as a DiLiGenT
+//! folder with the ground truth.
+//!
+//! # Output
+//! ```text
+//! DIR/filenames.txt light_directions.txt light_intensities.txt mask.png 001.png ...
+//! DIR/dark.png        the frame with every light off (black level, ambient, noise)
+//! DIR/Normal_gt.npy   float32 H x W x 3, true unit normals, 0 outside the mask
+//! DIR/depth_gt.npy    float32 H x W, surface height z in millimetres, 0 outside the mask
+//! DIR/render.json     scene, lights, size, sensor, exposure, seed, target point
+//! ```
+//! Directions and intensities are those seen from the target point: the image centre at the
+//! mean height of the object. For a rig (near LEDs) they hold only there.
+
+use std::path::Path;
+
+use ndarray::{Array2, Array3};
+use rig_diligent::Stack;
+use serde::Serialize;
+
+use crate::lightset::LightSet;
+use crate::render::math::{V3, v3};
+use crate::render::rng::{Rng, derive};
+use crate::render::{Prepared, RenderOptions, Sensor, View};
+use crate::scenes::World;
+
+/// One render.
+#[derive(Clone, Debug)]
+pub struct RenderJob {
+    /// What to render.
+    pub world: World,
+    /// Under which lights.
+    pub lights: LightSet,
+    /// Image size (square), pixels.
+    pub size: usize,
+    /// Through which sensor.
+    pub sensor: Sensor,
+    /// Exposure, seconds.
+    pub exposure_s: f32,
+    /// Noise seed.
+    pub seed: u64,
+    /// Shadows on or off.
+    pub options: RenderOptions,
+}
+
+/// A rendered stack and its ground truth.
+#[derive(Clone, Debug)]
+pub struct RenderOutput {
+    /// Frames (as the sensor delivers them), lights, intensities, mask, dark frame.
+    pub stack: Stack,
+    /// True normals, H x W x 3.
+    pub normals: Array3<f32>,
+    /// True depth, H x W.
+    pub depth: Array2<f32>,
+    /// Where the light files' directions are seen from.
+    pub target: V3,
+}
+
+/// The view of a world at `size` pixels.
+pub fn view_of(world: &World, size: usize) -> View {
+    View::square(size, world.fov_mm, world.center_mm)
+}
+
+/// The point light directions are quoted from: the view's centre at the object's mean height.
+pub fn target_of(view: &View, mask: &Array2<bool>, depth: &Array2<f32>) -> V3 {
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    for (m, d) in mask.iter().zip(depth.iter()) {
+        if *m {
+            sum += *d as f64;
+            n += 1;
+        }
+    }
+    v3(
+        view.center[0],
+        view.center[1],
+        if n > 0 { (sum / n as f64) as f32 } else { 0.0 },
+    )
+}
+
+/// Renders the job (multi-threaded).
+pub fn render(job: &RenderJob) -> RenderOutput {
+    let view = view_of(&job.world, job.size);
+    let prepared = Prepared::new(&job.world.scene, &view, job.options);
+    let ambient = prepared.ambient();
+    let (mask, depth, normals) = (prepared.mask(), prepared.depth(), prepared.normals());
+    let target = target_of(&view, &mask, &depth);
+    let (lights, intensities) = job.lights.nominal(target);
+    let frames: Vec<Array3<f32>> = (0..job.lights.len())
+        .map(|i| {
+            let irr = prepared.shade(&job.lights.light(i)) + &ambient;
+            job.sensor.expose(
+                irr.view(),
+                job.exposure_s,
+                &mut Rng::new(derive(job.seed, i as u64)),
+            )
+        })
+        .collect();
+    let dark = job.sensor.expose(
+        ambient.view(),
+        job.exposure_s,
+        &mut Rng::new(derive(job.seed, u64::MAX)),
+    );
+    let stack = Stack {
+        names: (1..=frames.len()).map(|k| format!("{k:03}.png")).collect(),
+        frames,
+        lights,
+        intensities,
+        mask,
+        dark: Some(dark),
+    };
+    RenderOutput {
+        stack,
+        normals,
+        depth,
+        target,
+    }
+}
+
+/// What can go wrong writing a render.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum WriteError {
+    /// The DiLiGenT folder or the ground truth could not be written.
+    #[error(transparent)]
+    Folder(#[from] rig_diligent::Error),
+    /// `render.json` could not be written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The operating system's error.
+        source: std::io::Error,
+    },
+}
+
+#[derive(Serialize)]
+struct RenderMeta<'a> {
+    generator: String,
+    scene: &'a str,
+    lights: &'a str,
+    size: usize,
+    fov_mm: f32,
+    sensor: &'a Sensor,
+    exposure_ms: f32,
+    seed: u64,
+    cast_shadows: bool,
+    target_mm: [f32; 3],
+}
+
+/// Writes `out` into `dir` as a DiLiGenT folder with `Normal_gt.npy`, `depth_gt.npy` and
+/// `render.json`.
+pub fn write(dir: &Path, job: &RenderJob, out: &RenderOutput) -> Result<(), WriteError> {
+    rig_diligent::write_folder(dir, &out.stack)?;
+    rig_diligent::npy::write_normals(&dir.join("Normal_gt.npy"), &out.normals)?;
+    rig_diligent::npy::write_map(&dir.join("depth_gt.npy"), &out.depth)?;
+    let meta = RenderMeta {
+        generator: format!("rig-sim {}", env!("CARGO_PKG_VERSION")),
+        scene: &job.world.name,
+        lights: job.lights.name(),
+        size: job.size,
+        fov_mm: job.world.fov_mm,
+        sensor: &job.sensor,
+        exposure_ms: job.exposure_s * 1e3,
+        seed: job.seed,
+        cast_shadows: job.options.cast_shadows,
+        target_mm: out.target.to_array(),
+    };
+    let p = dir.join("render.json");
+    std::fs::write(&p, serde_json::to_vec_pretty(&meta).expect("serialisable")).map_err(|source| {
+        WriteError::Io {
+            path: p.clone(),
+            source,
+        }
+    })
+}
