@@ -9,7 +9,8 @@
 //! - [`material`]: named presets ([`material::PRESETS`]) and spatially varying [`MaterialMap`]s.
 //! - [`noise`]: smooth value noise for material patterns.
 //! - [`shape`]: [`Shape`] (sphere, plane, blobby, sculpture, lathe, turned) and its queries.
-//! - [`relief`]: the height-field shapes (blobs, sculptures with features, turned solids).
+//! - [`relief`]: height-field shapes: blobs and turned solids.
+//! - [`sculpture`]: reliefs with grooves, scratches, dents, rings, terraces and waves.
 //! - [`procedural`]: random shapes and materials from a seed (the dataset's and scenes').
 //! - [`occlusion`]: shadow rays against exact spheres and rasterised interval grids.
 //! - [`light`]: [`Light`] (directional, point with a LED profile) and the orthographic [`View`].
@@ -26,6 +27,7 @@ pub mod procedural;
 pub mod relief;
 pub mod rng;
 pub mod scene;
+pub mod sculpture;
 pub mod sensor;
 pub mod shape;
 

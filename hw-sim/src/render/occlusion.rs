@@ -34,7 +34,14 @@ pub struct IntervalGrid {
     nodes: Vec<[f32; 2]>,
     zmin: f32,
     zmax: f32,
+    /// Highest top in each block of `BLOCK` x `BLOCK` cells, row-major: rays above it skip
+    /// the block.
+    block_max: Vec<f32>,
+    bx: usize,
 }
+
+/// Cells per side of a skipping block.
+const BLOCK: usize = 4;
 
 impl Occluder {
     /// The occluder for `shape` over the x-y window `region` (clipped to the shape's bounds)
@@ -119,6 +126,20 @@ impl IntervalGrid {
         if zmax < zmin {
             return None;
         }
+        // A block covers cells [b BLOCK, (b + 1) BLOCK) and so nodes up to (b + 1) BLOCK.
+        let (bx, by) = ((nx - 1).div_ceil(BLOCK), (ny - 1).div_ceil(BLOCK));
+        let mut block_max = vec![f32::NEG_INFINITY; bx * by];
+        for j in 0..ny {
+            for i in 0..nx {
+                let top = nodes[j * nx + i][0];
+                for bj in (j.saturating_sub(1) / BLOCK)..=(j / BLOCK).min(by - 1) {
+                    for bi in (i.saturating_sub(1) / BLOCK)..=(i / BLOCK).min(bx - 1) {
+                        let b = &mut block_max[bj * bx + bi];
+                        *b = b.max(top);
+                    }
+                }
+            }
+        }
         Some(IntervalGrid {
             x0,
             y0,
@@ -128,6 +149,8 @@ impl IntervalGrid {
             nodes,
             zmin,
             zmax,
+            block_max,
+            bx,
         })
     }
 
@@ -167,6 +190,10 @@ impl IntervalGrid {
     }
 
     fn blocks(&self, o: V3, d: V3, tmin: f32, tmax: f32) -> bool {
+        self.march(o, d, tmin, tmax, true)
+    }
+
+    fn march(&self, o: V3, d: V3, tmin: f32, tmax: f32, skip_blocks: bool) -> bool {
         // Clip the ray to the grid's box.
         let (mut t0, mut t1) = (tmin, tmax);
         let x1 = self.x0 + (self.nx - 1) as f32 * self.cell;
@@ -193,9 +220,31 @@ impl IntervalGrid {
         // Half a cell per step, horizontally or vertically, whichever moves faster.
         let horizontal = (d.x * d.x + d.y * d.y).sqrt();
         let dt = 0.5 * self.cell / horizontal.max(d.z.abs()).max(1e-6);
+        let span = BLOCK as f32 * self.cell;
         let mut t = t0 + 0.5 * dt;
         while t < t1 {
             let p = o + d * t;
+            // A rising ray above a block's highest point stays above it: jump to its exit.
+            if skip_blocks && d.z >= 0.0 {
+                let (fx, fy) = ((p.x - self.x0) / span, (p.y - self.y0) / span);
+                let (bi, bj) = (fx.max(0.0) as usize, fy.max(0.0) as usize);
+                let k = bj * self.bx + bi;
+                if bi < self.bx && k < self.block_max.len() && p.z > self.block_max[k] {
+                    let exit = |f: f32, dd: f32| {
+                        if dd > 1e-9 {
+                            (f.floor() + 1.0 - f) * span / dd
+                        } else if dd < -1e-9 {
+                            (f.floor() - f) * span / dd
+                        } else {
+                            f32::INFINITY
+                        }
+                    };
+                    let skip = exit(fx, d.x).min(exit(fy, d.y));
+                    // Land just inside the next block, on the step lattice.
+                    t += ((skip / dt).floor() + 1.0) * dt;
+                    continue;
+                }
+            }
             if let Some((top, bot)) = self.sample(p.x, p.y)
                 && p.z <= top
                 && p.z >= bot
@@ -231,6 +280,34 @@ mod tests {
         assert!(!s.blocks(v3(0.0, 0.0, 0.0), V3::Z, 1e-4, 0.5));
         // Rays from the sphere's own lit surface are not blocked.
         assert!(!s.blocks(v3(0.0, 0.0, 3.0), V3::Z, 1e-4, f32::INFINITY));
+    }
+
+    #[test]
+    fn skipping_blocks_changes_no_answer() {
+        let mut rng = crate::render::rng::Rng::new(12);
+        let mut hits = 0;
+        for k in 0..20 {
+            let s = Shape::Sculpture(crate::render::procedural::sculpture(
+                &mut rng,
+                [0.0, 0.0, 0.0],
+                1.0,
+            ));
+            let Some(Occluder::Grid(g)) = Occluder::new(&s, None, 0.02 + 0.01 * (k % 3) as f32)
+            else {
+                panic!()
+            };
+            for _ in 0..2000 {
+                let (x, y) = (rng.range(-1.0, 1.0), rng.range(-1.0, 1.0));
+                let Some(t) = s.top(x, y) else { continue };
+                let (th, ph) = (rng.range(0.0, 1.5), rng.range(0.0, std::f32::consts::TAU));
+                let d = v3(th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos());
+                let o = v3(x, y, t.z) + t.n * 0.005;
+                let a = g.march(o, d, 0.02, f32::INFINITY, true);
+                assert_eq!(a, g.march(o, d, 0.02, f32::INFINITY, false));
+                hits += a as usize;
+            }
+        }
+        assert!(hits > 500, "{hits}");
     }
 
     #[test]

@@ -112,15 +112,23 @@ impl Sensor {
         g: f32,
     ) -> f32 {
         let mean = (v.max(0.0) * exposure_s * self.sensitivity) as f64;
-        let mut e = if self.shot_noise {
-            rng.poisson(mean)
+        let read = self.read_noise as f64;
+        let fw = self.full_well as f64;
+        let e = if self.shot_noise && mean >= 30.0 && mean + 6.0 * mean.sqrt() < fw {
+            // Far from saturation both noises are normal: one draw of their summed variance.
+            mean + (mean + read * read).sqrt() * rng.normal()
         } else {
-            mean
+            let mut e = if self.shot_noise {
+                rng.poisson(mean)
+            } else {
+                mean
+            };
+            e = e.min(fw);
+            if read > 0.0 {
+                e += read * rng.normal();
+            }
+            e
         };
-        e = e.min(self.full_well as f64);
-        if self.read_noise > 0.0 {
-            e += self.read_noise as f64 * rng.normal();
-        }
         let dn = (black_dn + g * e as f32).round().clamp(0.0, max_dn);
         dn / max_dn
     }

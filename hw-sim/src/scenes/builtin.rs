@@ -1,0 +1,260 @@
+//! The built-in scenes (millimetres; the rig's LEDs are about 100 mm away).
+
+use super::{MaterialSpec, ObjectSpec, RandomKind, RandomShape, SceneFile, ShapeSpec};
+use crate::render::Shape;
+use crate::render::relief::{Base, Feature, Sculpture, Turned};
+use crate::render::rng::Rng;
+
+/// Names of the built-in scenes.
+pub const BUILTIN: &[&str] = &[
+    "sphere",
+    "lambertian-sphere",
+    "chrome-sphere",
+    "white-target",
+    "blobby",
+    "dark-blobby",
+    "steel-plate",
+    "relief",
+    "lathe",
+    "bowl",
+    "composed",
+];
+
+fn obj(material: &str, shape: Shape) -> ObjectSpec {
+    ObjectSpec {
+        material: MaterialSpec::Preset(material.into()),
+        background: false,
+        shape: ShapeSpec::Exact(shape),
+    }
+}
+
+fn random(
+    material: &str,
+    kind: RandomKind,
+    seed: u64,
+    center: [f32; 3],
+    radius: f32,
+) -> ObjectSpec {
+    ObjectSpec {
+        material: MaterialSpec::Preset(material.into()),
+        background: false,
+        shape: ShapeSpec::Random(RandomShape {
+            kind,
+            seed,
+            center,
+            radius,
+        }),
+    }
+}
+
+/// The paper's polished-steel case: a plate with machined grooves, dents and fields of fine
+/// scratches.
+fn steel_plate() -> Sculpture {
+    let mut rng = Rng::new(7);
+    let mut features = vec![
+        Feature::Groove {
+            from: [-20.0, -8.0],
+            to: [18.0, -8.0],
+            width: 1.2,
+            depth: 0.8,
+            sharp: true,
+        },
+        Feature::Groove {
+            from: [-20.0, 8.0],
+            to: [18.0, 12.0],
+            width: 0.8,
+            depth: 0.6,
+            sharp: false,
+        },
+        Feature::Ring {
+            at: [6.0, 2.0],
+            radius: 6.0,
+            width: 0.6,
+            depth: 0.4,
+        },
+        Feature::Dent {
+            at: [-12.0, 2.0],
+            radius: 3.0,
+            depth: 0.8,
+        },
+        Feature::Dent {
+            at: [15.0, -14.0],
+            radius: 1.5,
+            depth: 0.4,
+        },
+    ];
+    for _ in 0..60 {
+        let (cx, cy) = (rng.range(-22.0, 22.0), rng.range(-16.0, 16.0));
+        let t = 0.3 + rng.range(-0.25, 0.25);
+        let len = rng.range(3.0, 18.0);
+        let (dx, dy) = (0.5 * len * t.cos(), 0.5 * len * t.sin());
+        let width = rng.range(0.08, 0.25);
+        features.push(Feature::Groove {
+            from: [cx - dx, cy - dy],
+            to: [cx + dx, cy + dy],
+            width,
+            depth: width * rng.range(0.2, 0.5),
+            sharp: true,
+        });
+    }
+    Sculpture {
+        center: [0.0, 0.0, 0.0],
+        base: Base::Plate {
+            half: [26.0, 20.0],
+            thickness: 3.0,
+            corner: 3.0,
+        },
+        features,
+    }
+}
+
+/// The built-in scene `name`.
+pub fn builtin(name: &str) -> Option<SceneFile> {
+    let scene = |about: &str, table: Option<&str>, objects: Vec<ObjectSpec>| SceneFile {
+        name: name.into(),
+        about: about.into(),
+        fov_mm: 60.0,
+        center_mm: [0.0, 0.0],
+        ambient: [0.0; 3],
+        table: table.map(|t| MaterialSpec::Preset(t.into())),
+        objects,
+    };
+    let sphere = |r: f32| Shape::Sphere {
+        center: [0.0, 0.0, r],
+        radius: r,
+    };
+    Some(match name {
+        "sphere" => scene(
+            "a glossy red plastic sphere, 40 mm, on a grey table",
+            Some("grey-matte"),
+            vec![obj("red-plastic", sphere(20.0))],
+        ),
+        "lambertian-sphere" => scene(
+            "a matte white sphere, 50 mm, no table",
+            None,
+            vec![obj("white-matte", sphere(25.0))],
+        ),
+        "chrome-sphere" => scene(
+            "a mirror sphere, 30 mm, on black rubber: light-direction calibration",
+            Some("black-rubber"),
+            vec![obj("chrome", sphere(15.0))],
+        ),
+        "white-target" => scene(
+            "a matte white card, 56 mm square, 1 mm thick: intensity calibration",
+            Some("black-rubber"),
+            vec![obj(
+                "white-matte",
+                Shape::Sculpture(Sculpture {
+                    center: [0.0; 3],
+                    base: Base::Plate {
+                        half: [28.0, 28.0],
+                        thickness: 1.0,
+                        corner: 1.0,
+                    },
+                    features: vec![],
+                }),
+            )],
+        ),
+        "blobby" => scene(
+            "a white plastic blob",
+            Some("grey-matte"),
+            vec![random(
+                "white-plastic",
+                RandomKind::RandomBlobby,
+                3,
+                [0.0; 3],
+                22.0,
+            )],
+        ),
+        "dark-blobby" => scene(
+            "a glossy black blob: the paper's dark-material case",
+            Some("grey-matte"),
+            vec![random(
+                "black-plastic",
+                RandomKind::RandomBlobby,
+                5,
+                [0.0; 3],
+                22.0,
+            )],
+        ),
+        "steel-plate" => scene(
+            "polished steel with grooves, dents and scratches",
+            Some("black-rubber"),
+            vec![obj("polished-steel", Shape::Sculpture(steel_plate()))],
+        ),
+        "relief" => scene(
+            "a terracotta relief: grooves, dents, terraces",
+            Some("grey-matte"),
+            vec![random(
+                "terracotta",
+                RandomKind::RandomSculpture,
+                11,
+                [0.0; 3],
+                25.0,
+            )],
+        ),
+        "lathe" => scene(
+            "a brushed aluminium turned part lying on its side",
+            Some("grey-matte"),
+            vec![random(
+                "brushed-aluminium",
+                RandomKind::RandomLathe,
+                2,
+                [0.0; 3],
+                25.0,
+            )],
+        ),
+        "bowl" => scene(
+            "a glazed ceramic bowl: its rim shadows its inside",
+            Some("grey-matte"),
+            vec![obj(
+                "glazed-ceramic",
+                Shape::Turned(Turned {
+                    center: [0.0; 3],
+                    radius: 26.0,
+                    profile: vec![3.0, 3.5, 5.0, 8.0, 12.0, 16.0, 18.0, 12.0, 0.0],
+                }),
+            )],
+        ),
+        "composed" => scene(
+            "parts shadowing each other: a plate, a floating gold sphere, a steel roll, a dark blob",
+            Some("grey-matte"),
+            vec![
+                obj(
+                    "blue-plastic",
+                    Shape::Sculpture(Sculpture {
+                        center: [0.0; 3],
+                        base: Base::Plate {
+                            half: [26.0, 22.0],
+                            thickness: 2.0,
+                            corner: 4.0,
+                        },
+                        features: vec![],
+                    }),
+                ),
+                obj(
+                    "gold",
+                    Shape::Sphere {
+                        center: [-10.0, 8.0, 14.0],
+                        radius: 7.0,
+                    },
+                ),
+                random(
+                    "brushed-steel",
+                    RandomKind::RandomLathe,
+                    4,
+                    [8.0, -6.0, 2.0],
+                    14.0,
+                ),
+                random(
+                    "black-rubber",
+                    RandomKind::RandomBlobby,
+                    8,
+                    [-12.0, -12.0, 2.0],
+                    7.0,
+                ),
+            ],
+        ),
+        _ => return None,
+    })
+}
