@@ -224,3 +224,15 @@ impl SimCamera {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_camera_can_be_shared_between_threads() {
+        fn shared<T: Send + Sync>() {}
+        shared::<SimCamera>();
+        shared::<Frame>();
+    }
+}

@@ -59,6 +59,15 @@ struct RenderArgs {
     /// Sensor preset: ideal, mv8, mv12, mono12, sci16.
     #[arg(long, default_value = "ideal")]
     sensor: String,
+    /// Override the preset's analog gain.
+    #[arg(long)]
+    gain: Option<f32>,
+    /// Override the preset's ADC bits (8, 10, 12, 14, 16).
+    #[arg(long)]
+    bits: Option<u8>,
+    /// Monochrome (luminance copied into R, G, B).
+    #[arg(long)]
+    mono: bool,
     /// Exposure in milliseconds (10 ms: a white surface facing a unit light reads 0.8).
     #[arg(long, default_value_t = 10.0)]
     exposure_ms: f32,
@@ -212,8 +221,18 @@ fn render(a: RenderArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn main() -> anyhow::Result<()> {
-    match Cli::parse().command {
+fn main() -> std::process::ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("rig-sim: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
         Command::Dataset(a) => dataset(a),
         Command::Render(a) => render(a),
         Command::Scenes { print: Some(name) } => {
