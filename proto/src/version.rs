@@ -3,7 +3,7 @@
 //! A version is `major.minor`. Peers are compatible when their majors are equal: a minor
 //! release only adds enum variants at the end, which older peers never receive unless they
 //! asked for them. The hello messages keep their version at a fixed place forever (see
-//! [`peek_host_version`], [`peek_controller_version`]), so a peer of any version can name
+//! [`peek_host_hello`], [`peek_controller_hello`]), so a peer of any version can name
 //! the other's version in its error.
 
 use core::fmt;
@@ -69,7 +69,7 @@ pub fn check(ours: Version, theirs: Version) -> Result<(), VersionMismatch> {
 // controller's reply) the sequence number it answers, then the version.
 #[derive(Deserialize)]
 struct HostHead {
-    _seq: u16,
+    seq: u16,
     cmd: HostHeadCmd,
 }
 #[derive(Deserialize)]
@@ -83,21 +83,22 @@ struct DeviceHead {
 }
 #[derive(Deserialize)]
 enum DeviceHeadEvent {
-    Hello { _of: u16, version: Version },
+    Hello { of: u16, version: Version },
 }
 
-/// The version in a host hello (a frame body), even if the rest of it is from a protocol
-/// this build cannot parse. `None` if the body is not a hello.
-pub fn peek_host_version(body: &[u8]) -> Option<Version> {
+/// The sequence number and version of a host hello (a frame body), even if the rest of it
+/// is from a protocol this build cannot parse. `None` if the body is not a hello.
+pub fn peek_host_hello(body: &[u8]) -> Option<(u16, Version)> {
     let (head, _) = postcard::take_from_bytes::<HostHead>(body).ok()?;
     let HostHeadCmd::Hello { version } = head.cmd;
-    Some(version)
+    Some((head.seq, version))
 }
 
-/// The version in a controller's hello reply (a frame body), even if the rest of it is from
-/// a protocol this build cannot parse. `None` if the body is not a hello reply.
-pub fn peek_controller_version(body: &[u8]) -> Option<Version> {
+/// The answered host sequence number (`of`) and the version of a controller's hello reply
+/// (a frame body), even if the rest of it is from a protocol this build cannot parse.
+/// `None` if the body is not a hello reply.
+pub fn peek_controller_hello(body: &[u8]) -> Option<(u16, Version)> {
     let (head, _) = postcard::take_from_bytes::<DeviceHead>(body).ok()?;
-    let DeviceHeadEvent::Hello { version, .. } = head.event;
-    Some(version)
+    let DeviceHeadEvent::Hello { of, version } = head.event;
+    Some((of, version))
 }

@@ -246,18 +246,18 @@ fn versions_can_be_read_from_any_hello() {
     // A hello from a future protocol 7.3 with fields this build does not know.
     let body = [0x05, 0x00, 0x07, 0x03, 0xde, 0xad];
     assert_eq!(
-        version::peek_host_version(&body),
-        Some(Version { major: 7, minor: 3 })
+        version::peek_host_hello(&body),
+        Some((5, Version { major: 7, minor: 3 }))
     );
     assert_eq!(frame::parse::<HostMsg>(&body), Err(FrameError::Message));
     let body = [0x05, 0x00, 0x04, 0x07, 0x03, 0xff, 0xff, 0xff];
     assert_eq!(
-        version::peek_controller_version(&body),
-        Some(Version { major: 7, minor: 3 })
+        version::peek_controller_hello(&body),
+        Some((4, Version { major: 7, minor: 3 }))
     );
     // Not hellos.
-    assert_eq!(version::peek_host_version(&[0x05, 0x07]), None);
-    assert_eq!(version::peek_controller_version(&[0x05, 0x01, 0x02]), None);
+    assert_eq!(version::peek_host_hello(&[0x05, 0x07]), None);
+    assert_eq!(version::peek_controller_hello(&[0x05, 0x01, 0x02]), None);
 }
 
 #[test]
