@@ -3,6 +3,8 @@
 //!
 //! # Layout
 //! - [`leds`]: [`leds::LedPanel`], which LEDs are lit now (controller -> camera).
+//! - [`controller`]: [`controller::SimController`], the firmware core behind a pty.
 //! - (being built: renderer, controller, camera, robot, dataset)
 
+pub mod controller;
 pub mod leds;
