@@ -3,5 +3,7 @@
 //!
 //! # Layout
 //! - [`camera`]: the [`camera::Camera`] trait and its backends.
+//! - [`lights`]: the [`lights::LightController`] trait and the serial LED-controller backend.
 
 pub mod camera;
+pub mod lights;
