@@ -14,7 +14,9 @@ use rig_sim::controller::SimController;
 
 use crate::hw::lights::port::{self, PortSpec};
 use crate::hw::lights::serial::{SerialLights, SerialOptions};
-use crate::hw::lights::{LightController, LightError, Sequence, StepEvent};
+use tokio::sync::broadcast;
+
+use crate::hw::lights::{LightController, LightError, LightEvent, Sequence, StepEvent};
 
 /// The `leds` subcommands.
 #[derive(Debug, clap::Subcommand)]
@@ -119,19 +121,39 @@ async fn run_on(command: &Command, lights: Arc<dyn LightController>) -> anyhow::
         Command::On {
             led, level, secs, ..
         } => {
+            let mut events = lights.events();
             lights
                 .set_led(led, level)
                 .await
                 .with_context(|| format!("lighting LED {led}"))?;
-            match secs {
-                Some(s) => {
-                    println!("LED {led} on at {level} for {s} s");
-                    tokio::time::sleep(Duration::from_secs_f64(s.max(0.0))).await;
+            let hold = async {
+                match secs {
+                    Some(s) => {
+                        println!("LED {led} on at {level} for {s} s");
+                        tokio::time::sleep(Duration::from_secs_f64(s.max(0.0))).await;
+                    }
+                    None => {
+                        println!("LED {led} on at {level}; Ctrl-C turns it off");
+                        std::future::pending::<()>().await;
+                    }
                 }
-                None => {
-                    println!("LED {led} on at {level}; Ctrl-C turns it off");
-                    std::future::pending::<()>().await;
+            };
+            // The controller may cut the LED (thermal limit) or the link may drop: say so.
+            let fault = async {
+                loop {
+                    match events.recv().await {
+                        Ok(LightEvent::Fault { fault, .. }) => return fault.to_string(),
+                        Ok(LightEvent::Disconnected(e)) => return format!("disconnected: {e}"),
+                        Ok(_) | Err(broadcast::error::RecvError::Lagged(_)) => {}
+                        Err(broadcast::error::RecvError::Closed) => {
+                            std::future::pending::<()>().await
+                        }
+                    }
                 }
+            };
+            tokio::select! {
+                () = hold => {}
+                why = fault => anyhow::bail!("the controller stopped: {why}"),
             }
             lights.all_off().await?;
             println!("LED {led} off");
