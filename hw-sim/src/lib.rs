@@ -4,7 +4,10 @@
 //! # Layout
 //! - [`leds`]: [`leds::LedPanel`], which LEDs are lit now (controller -> camera).
 //! - [`controller`]: [`controller::SimController`], the firmware core behind a pty.
-//! - (being built: renderer, controller, camera, robot, dataset)
+//! - [`robot`]: [`robot::SimRobot`], a robot arm that walks poses over the rig's TCP line
+//!   protocol.
+//! - (being built: renderer, camera, dataset)
 
 pub mod controller;
 pub mod leds;
+pub mod robot;

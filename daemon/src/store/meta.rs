@@ -1,0 +1,330 @@
+//! What is recorded about a capture: its state, failure, timings, quality figures and
+//! versions. [`CaptureMeta`] is both the catalogue row and the capture folder's `meta.json`.
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+
+use super::{CaptureId, CaptureRequest, Pose, Timestamp, Trigger};
+
+/// Where a capture is in its life. `Done` and `Failed` are final.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CaptureState {
+    /// Waiting for the rig.
+    Queued,
+    /// The rig is taking the frames.
+    Capturing,
+    /// Every frame is in (the robot may move); the stack is being stored.
+    Captured,
+    /// A solver is computing the normal map.
+    Reconstructing,
+    /// Finished: frames stored and, if asked, the normal map.
+    Done,
+    /// Finished without a result; [`CaptureMeta::error`] says why.
+    Failed,
+}
+
+impl CaptureState {
+    /// All states, in life order.
+    pub const ALL: [CaptureState; 6] = [
+        CaptureState::Queued,
+        CaptureState::Capturing,
+        CaptureState::Captured,
+        CaptureState::Reconstructing,
+        CaptureState::Done,
+        CaptureState::Failed,
+    ];
+
+    /// The state's name (`queued`, ...), as in JSON and the catalogue.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            CaptureState::Queued => "queued",
+            CaptureState::Capturing => "capturing",
+            CaptureState::Captured => "captured",
+            CaptureState::Reconstructing => "reconstructing",
+            CaptureState::Done => "done",
+            CaptureState::Failed => "failed",
+        }
+    }
+
+    /// `Done` or `Failed`.
+    pub fn is_final(self) -> bool {
+        matches!(self, CaptureState::Done | CaptureState::Failed)
+    }
+
+    /// Whether every frame had been taken when the capture got to this state (`Failed`
+    /// says nothing, so it is false).
+    pub fn frames_in(self) -> bool {
+        matches!(
+            self,
+            CaptureState::Captured | CaptureState::Reconstructing | CaptureState::Done
+        )
+    }
+}
+
+impl fmt::Display for CaptureState {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl FromStr for CaptureState {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        CaptureState::ALL
+            .into_iter()
+            .find(|c| c.as_str() == s)
+            .ok_or_else(|| {
+                format!("unknown state {s:?} (queued, capturing, captured, reconstructing, done, failed)")
+            })
+    }
+}
+
+/// Why a capture failed; the kebab-case names are stable codes (JSON, robot `ERR`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FailureKind {
+    /// Cancelled on request.
+    Cancelled,
+    /// The capture took longer than the configured limit.
+    Timeout,
+    /// The rig (LED controller, camera) failed.
+    Sequencer,
+    /// The solver failed.
+    Reconstruction,
+    /// Writing to the data directory failed.
+    Storage,
+    /// The daemon stopped (or crashed) before the capture finished.
+    Interrupted,
+}
+
+impl FailureKind {
+    /// The stable code (`cancelled`, `timeout`, ...).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FailureKind::Cancelled => "cancelled",
+            FailureKind::Timeout => "timeout",
+            FailureKind::Sequencer => "sequencer",
+            FailureKind::Reconstruction => "reconstruction",
+            FailureKind::Storage => "storage",
+            FailureKind::Interrupted => "interrupted",
+        }
+    }
+}
+
+impl fmt::Display for FailureKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Why a capture failed.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Failure {
+    /// The stable code.
+    pub kind: FailureKind,
+    /// What happened, for people.
+    pub message: String,
+}
+
+impl Failure {
+    /// A failure of `kind`.
+    pub fn new(kind: FailureKind, message: impl Into<String>) -> Failure {
+        Failure {
+            kind,
+            message: message.into(),
+        }
+    }
+}
+
+impl fmt::Display for Failure {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: {}", self.kind, self.message)
+    }
+}
+
+/// When each step happened (wall clock) and how long it took (monotonic clock, ms).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Timings {
+    /// When the capture was asked for.
+    pub created: Timestamp,
+    /// When the rig started on it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub started: Option<Timestamp>,
+    /// When the last frame was in.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frames_in: Option<Timestamp>,
+    /// When the solver started.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reconstruct_started: Option<Timestamp>,
+    /// When it became done or failed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub finished: Option<Timestamp>,
+    /// Time spent queued.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub queue_ms: Option<u64>,
+    /// Time the rig took for the frames.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub capture_ms: Option<u64>,
+    /// Time writing the stack to disk.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub store_ms: Option<u64>,
+    /// Time the solver took.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reconstruct_ms: Option<u64>,
+}
+
+impl Timings {
+    /// Timings of a capture created at `at`.
+    pub fn new(at: Timestamp) -> Timings {
+        Timings {
+            created: at,
+            started: None,
+            frames_in: None,
+            reconstruct_started: None,
+            finished: None,
+            queue_ms: None,
+            capture_ms: None,
+            store_ms: None,
+            reconstruct_ms: None,
+        }
+    }
+}
+
+/// Angular error of the result against the ground truth (simulated captures only).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GroundTruthError {
+    /// Object pixels compared.
+    pub pixels: u64,
+    /// Mean angular error, degrees.
+    pub mean_deg: f64,
+    /// Median angular error, degrees.
+    pub median_deg: f64,
+    /// Fraction of pixels under 10 degrees.
+    pub under_10: f64,
+    /// Fraction of pixels under 20 degrees.
+    pub under_20: f64,
+}
+
+/// Quality figures: of the stack (known when the frames are in) and of the result.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Quality {
+    /// Object pixels in the mask.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub object_pixels: Option<u64>,
+    /// Fraction of object pixel values (all frames, all channels) at full scale.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub saturated_fraction: Option<f64>,
+    /// Mean level of the dark frame over the object (ambient light and black level).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dark_mean: Option<f64>,
+    /// Figures the solver reports (name -> value).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub solver: BTreeMap<String, f64>,
+    /// Error against the ground truth, where the capture has one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ground_truth: Option<GroundTruthError>,
+}
+
+/// Shape of the stored stack.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct StackInfo {
+    /// Number of lit frames.
+    pub frames: usize,
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// Whether a dark frame was taken.
+    pub dark: bool,
+}
+
+/// Everything recorded about one capture: the catalogue row and `meta.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CaptureMeta {
+    /// The id.
+    pub id: CaptureId,
+    /// The request's tag, for searching.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tag: Option<String>,
+    /// The request's pose.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pose: Option<Pose>,
+    /// What was asked for.
+    pub request: CaptureRequest,
+    /// What started it.
+    pub trigger: Trigger,
+    /// Where it is.
+    pub state: CaptureState,
+    /// Why it failed, when it did.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<Failure>,
+    /// When things happened.
+    pub timings: Timings,
+    /// Quality figures.
+    #[serde(default)]
+    pub quality: Quality,
+    /// Versions of what made it (`rigd`, and what the rig and solver report).
+    #[serde(default)]
+    pub versions: BTreeMap<String, String>,
+    /// The stack's shape, once stored.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stack: Option<StackInfo>,
+    /// Files in the capture folder that are complete and may be served (relative paths,
+    /// `meta.json` not included). Anything else in the folder is not part of the capture.
+    #[serde(default)]
+    pub files: Vec<String>,
+}
+
+impl CaptureMeta {
+    /// A queued capture.
+    pub fn new(id: CaptureId, request: CaptureRequest, trigger: Trigger, at: Timestamp) -> Self {
+        let mut versions = BTreeMap::new();
+        versions.insert("rigd".to_owned(), env!("CARGO_PKG_VERSION").to_owned());
+        CaptureMeta {
+            id,
+            tag: request.tag.clone(),
+            pose: request.pose,
+            request,
+            trigger,
+            state: CaptureState::Queued,
+            error: None,
+            timings: Timings::new(at),
+            quality: Quality::default(),
+            versions,
+            stack: None,
+            files: Vec::new(),
+        }
+    }
+
+    /// Marks the capture failed now.
+    pub fn fail(&mut self, failure: Failure) {
+        self.state = CaptureState::Failed;
+        self.error = Some(failure);
+        self.timings.finished = Some(Timestamp::now());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn meta_json_shape() {
+        let id = CaptureId::parse("c1").unwrap();
+        let at = Timestamp::from_unix_ms(1_800_000_000_000);
+        let mut m = CaptureMeta::new(id, CaptureRequest::default(), Trigger::Http, at);
+        m.fail(Failure::new(FailureKind::Timeout, "too slow"));
+        let v: serde_json::Value = serde_json::to_value(&m).unwrap();
+        assert_eq!(v["state"], "failed");
+        assert_eq!(v["error"]["kind"], "timeout");
+        assert_eq!(v["trigger"]["kind"], "http");
+        assert_eq!(v["timings"]["created"], "2027-01-15T08:00:00.000Z");
+        assert_eq!(v["versions"]["rigd"], env!("CARGO_PKG_VERSION"));
+        let back: CaptureMeta = serde_json::from_value(v).unwrap();
+        assert_eq!(back, m);
+    }
+}
