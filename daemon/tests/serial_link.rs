@@ -32,6 +32,14 @@ fn patient() -> SerialOptions {
     }
 }
 
+/// Waits until every LED of `sim` is off, then checks it stays so for 400 ms (longer than
+/// the steps in these tests, so a glimpse between two steps does not count).
+async fn goes_dark(sim: &SimController, what: &str, within: Duration) {
+    eventually(what, within, || sim.lit().is_empty()).await;
+    tokio::time::sleep(400 * MS).await;
+    assert!(sim.lit().is_empty(), "{what}: lit again");
+}
+
 /// Waits (real time) until `f` holds.
 async fn eventually(what: &str, within: Duration, f: impl Fn() -> bool) {
     let end = Instant::now() + within;
@@ -157,10 +165,10 @@ async fn a_corrupted_frame_mid_sequence_aborts_it_dark_and_the_link_survives() {
     };
     assert!(matches!(err, LightError::LostFrames(_)), "{err}");
     assert!(err.to_string().contains("lost controller frames"), "{err}");
-    eventually(
+    goes_dark(
+        &sim,
         "LEDs off after the lost frame",
         Duration::from_secs(1),
-        || sim.lit().is_empty(),
     )
     .await;
     assert!(run.next().await.is_none());
@@ -207,10 +215,10 @@ async fn a_disconnect_mid_sequence_is_survived() {
     let e = lights.set_led(0, 1).await.unwrap_err();
     assert!(e.to_string().contains("disconnected"), "{e}");
     // The controller's watchdog (1 s) turns the LEDs off long before the sequence would end.
-    eventually(
+    goes_dark(
+        &sim,
         "LEDs off after the disconnect",
         Duration::from_secs(3),
-        || sim.lit().is_empty(),
     )
     .await;
     assert!(unplugged.elapsed() < Duration::from_millis(3000));
@@ -263,7 +271,7 @@ async fn the_watchdog_turns_the_leds_off_when_the_host_goes_quiet() {
     let mut events = lights.events();
     lights.set_led(5, 1000).await.unwrap();
     assert_eq!(sim.lit(), vec![5]);
-    eventually("watchdog", Duration::from_secs(2), || sim.lit().is_empty()).await;
+    goes_dark(&sim, "watchdog", Duration::from_secs(2)).await;
     let fault = tokio::time::timeout(Duration::from_secs(2), async {
         loop {
             if let Ok(LightEvent::Fault { fault, .. }) = events.recv().await {
@@ -289,10 +297,7 @@ async fn dropping_the_last_handle_turns_everything_off() {
     lights.set_led(7, 1).await.unwrap();
     drop(lights);
     // Well before the 60 s watchdog.
-    eventually("LEDs off after drop", Duration::from_secs(2), || {
-        sim.lit().is_empty()
-    })
-    .await;
+    goes_dark(&sim, "LEDs off after drop", Duration::from_secs(2)).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -319,4 +324,38 @@ async fn trigger_input_edges_and_refusals_reach_the_host() {
         lights.set_led(0, 1).await,
         Err(LightError::Closed)
     ));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_run_dropped_mid_sequence_and_all_off_now_leave_everything_dark() {
+    let sim = SimController::spawn().unwrap();
+    let lights = open(&sim, patient()).await;
+    // 16 x 300 ms, pinged all along: only the drop can turn the LEDs off early.
+    let mut run = lights.run(&sixteen(MS, 300 * MS, MS)).await.unwrap();
+    assert!(matches!(
+        run.next().await,
+        Some(Ok(StepEvent::Started { index: 0, .. }))
+    ));
+    assert_eq!(sim.lit(), vec![0]);
+    drop(run);
+    goes_dark(
+        &sim,
+        "LEDs off after the run was dropped",
+        Duration::from_secs(2),
+    )
+    .await;
+    // A guard's Drop calls all_off_now, which cannot wait.
+    lights.set_led(4, 9).await.unwrap();
+    lights.all_off_now();
+    goes_dark(&sim, "LEDs off after all_off_now", Duration::from_secs(2)).await;
+    // And the link is still good.
+    let events = lights
+        .run(&sixteen(MS, 2 * MS, MS))
+        .await
+        .unwrap()
+        .finish()
+        .await
+        .unwrap();
+    assert_eq!(events.len(), 33);
+    lights.shutdown().await.unwrap();
 }

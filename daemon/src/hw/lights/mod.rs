@@ -53,6 +53,10 @@ pub trait LightController: Send + Sync {
     /// Stops a running sequence; every LED off.
     async fn abort(&self) -> Result<(), LightError>;
 
+    /// Queues "every LED off" without waiting, for `Drop` guards that cannot await.
+    /// Failures are logged (the controller's watchdog remains the backstop).
+    fn all_off_now(&self);
+
     /// Events outside sequences: trigger-input edges, faults, link changes.
     fn events(&self) -> broadcast::Receiver<LightEvent>;
 
@@ -163,17 +167,39 @@ pub enum StepEvent {
 
 /// The events of one running sequence, in order. Ends after [`StepEvent::Done`] or an error
 /// (a lost link, lost frames, a silent controller), after which the backend has turned every
-/// LED off.
-#[derive(Debug)]
+/// LED off. Dropped before its end (a cancelled capture), it turns every LED off.
 pub struct SequenceRun {
     rx: mpsc::Receiver<Result<StepEvent, LightError>>,
     steps: u8,
+    on_drop: Option<Box<dyn FnOnce() + Send>>,
+}
+
+impl std::fmt::Debug for SequenceRun {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SequenceRun")
+            .field("steps", &self.steps)
+            .field("armed", &self.on_drop.is_some())
+            .finish()
+    }
+}
+
+impl Drop for SequenceRun {
+    fn drop(&mut self) {
+        if let Some(f) = self.on_drop.take() {
+            f();
+        }
+    }
 }
 
 impl SequenceRun {
-    /// A run fed by `rx` (for backends).
-    pub fn new(rx: mpsc::Receiver<Result<StepEvent, LightError>>, steps: u8) -> SequenceRun {
-        SequenceRun { rx, steps }
+    /// A run fed by `rx`; `on_drop` runs if it is dropped before its last event (for
+    /// backends: queue an all-off).
+    pub fn new(
+        rx: mpsc::Receiver<Result<StepEvent, LightError>>,
+        steps: u8,
+        on_drop: Option<Box<dyn FnOnce() + Send>>,
+    ) -> SequenceRun {
+        SequenceRun { rx, steps, on_drop }
     }
 
     /// Steps in the sequence.
@@ -183,7 +209,15 @@ impl SequenceRun {
 
     /// The next event; `None` after the last.
     pub async fn next(&mut self) -> Option<Result<StepEvent, LightError>> {
-        self.rx.recv().await
+        let event = self.rx.recv().await;
+        if matches!(
+            event,
+            None | Some(Err(_)) | Some(Ok(StepEvent::Done { .. }))
+        ) {
+            // Over: the backend has turned the LEDs off already.
+            self.on_drop = None;
+        }
+        event
     }
 
     /// Waits for the end; all events on success, an error if it did not complete.

@@ -69,8 +69,20 @@ enum Request {
     Hello(oneshot::Sender<Result<ControllerInfo, LightError>>),
     Command(Command, oneshot::Sender<Result<(), LightError>>),
     Load(Vec<Step>, oneshot::Sender<Result<(), LightError>>),
-    Start(oneshot::Sender<Result<SequenceRun, LightError>>),
+    Start(oneshot::Sender<Result<RunEvents, LightError>>),
     Shutdown(oneshot::Sender<Result<(), LightError>>),
+}
+
+/// A started run's events, before the handle arms its drop guard.
+struct RunEvents {
+    rx: mpsc::Receiver<Result<StepEvent, LightError>>,
+    steps: u8,
+}
+
+impl RunEvents {
+    fn into_run(self, on_drop: Box<dyn FnOnce() + Send>) -> SequenceRun {
+        SequenceRun::new(self.rx, self.steps, Some(on_drop))
+    }
 }
 
 /// A serial LED controller. Cheap to share as `Arc<dyn LightController>`.
@@ -166,11 +178,27 @@ impl LightController for SerialLights {
     }
 
     async fn start(&self) -> Result<SequenceRun, LightError> {
-        self.ask(Request::Start).await
+        let rx = self.ask(Request::Start).await?;
+        let requests = self.requests.clone();
+        Ok(rx.into_run(Box::new(move || {
+            warn!("sequence dropped before its end: every LED off");
+            let (tx, _) = oneshot::channel();
+            let _ = requests.try_send(Request::Command(Command::AllOff, tx));
+        })))
     }
 
     async fn abort(&self) -> Result<(), LightError> {
         self.ask(|tx| Request::Command(Command::Abort, tx)).await
+    }
+
+    fn all_off_now(&self) {
+        let (tx, _) = oneshot::channel();
+        if let Err(e) = self
+            .requests
+            .try_send(Request::Command(Command::AllOff, tx))
+        {
+            warn!("could not queue all-off: {e}");
+        }
     }
 
     fn events(&self) -> broadcast::Receiver<LightEvent> {
@@ -677,7 +705,7 @@ impl Actor {
         Ok(())
     }
 
-    async fn start(&mut self) -> Result<SequenceRun, LightError> {
+    async fn start(&mut self) -> Result<RunEvents, LightError> {
         if self.loaded.is_empty() {
             return Err(LightError::Refused {
                 command: "start",
@@ -696,7 +724,10 @@ impl Actor {
             patience,
         });
         match self.command(Command::Start).await {
-            Ok(_) => Ok(SequenceRun::new(rx, self.loaded.len() as u8)),
+            Ok(_) => Ok(RunEvents {
+                rx,
+                steps: self.loaded.len() as u8,
+            }),
             Err(e) => {
                 self.run = None;
                 Err(e)
