@@ -79,7 +79,7 @@ impl LedOutputs for Pico {
         let Some(config) = self.configs.get_mut(led / 2) else {
             return;
         };
-        if led % 2 == 0 {
+        if led.is_multiple_of(2) {
             config.compare_a = level;
         } else {
             config.compare_b = level;
@@ -90,7 +90,8 @@ impl LedOutputs for Pico {
 
 impl TriggerOutput for Pico {
     fn set_trigger(&mut self, high: bool) {
-        self.trigger.set_level(if high { Level::High } else { Level::Low });
+        self.trigger
+            .set_level(if high { Level::High } else { Level::Low });
     }
 }
 
@@ -158,7 +159,10 @@ async fn input(mut pin: Input<'static>) -> ! {
     }
 }
 
-#[embassy_executor::main(executor = "embassy_rp::executor::Executor", entry = "cortex_m_rt::entry")]
+#[embassy_executor::main(
+    executor = "embassy_rp::executor::Executor",
+    entry = "cortex_m_rt::entry"
+)]
 async fn main(spawner: Spawner) {
     let p = embassy_rp::init(Default::default());
 
@@ -212,14 +216,25 @@ async fn main(spawner: Spawner) {
     spawner.spawn(usb_tx(tx).unwrap());
     spawner.spawn(input(robot).unwrap());
 
-    let board = Pico { slices, configs, trigger };
-    let mut ctl = Controller::new(board, Config::new(board::RP2040_PICO, MAX_LEDS as u8), now_us());
+    let board = Pico {
+        slices,
+        configs,
+        trigger,
+    };
+    let mut ctl = Controller::new(
+        board,
+        Config::new(board::RP2040_PICO, MAX_LEDS as u8),
+        now_us(),
+    );
     let mut out = UsbOutbox;
     let mut buf = [0u8; 64];
     loop {
         watchdog.feed(Duration::from_millis(500));
         let now = now_us();
-        let wake = ctl.poll(now, &mut out).unwrap_or(u64::MAX).min(now + 50_000);
+        let wake = ctl
+            .poll(now, &mut out)
+            .unwrap_or(u64::MAX)
+            .min(now + 50_000);
         let woke = select3(
             RX.read(&mut buf),
             Timer::at(Instant::from_micros(wake)),
