@@ -769,6 +769,8 @@ impl Actor {
                     "LED controller reconnected; every LED off"
                 );
                 *self.info.lock().expect("info") = Some(info);
+                // A controller that lost power lost its sequence too: load again.
+                self.loaded.clear();
                 self.link = Some(link);
                 self.health.send_replace(Health::Connected(info));
                 let _ = self.events.send(LightEvent::Connected(info));
