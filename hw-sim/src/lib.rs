@@ -7,6 +7,7 @@
 //! - [`scenes`]: scene files (TOML/JSON) and the built-in named scenes ([`scenes::World`]).
 //! - [`rig`]: the rig's LED geometry ([`rig::Rig`], built-in `rig16`, TOML files).
 //! - [`lightset`]: the lights of a render: a rig, `dense96`, or light files.
+//! - [`controller`]: [`controller::SimController`], the firmware core behind a pty.
 //! - [`camera`]: [`camera::SimCamera`], frames lit by what the LED panel has on.
 //! - [`render_cmd`]: `rig-sim render`: a DiLiGenT folder with the ground truth.
 //! - [`dataset`]: `rig-sim dataset`: training shards for the network.
@@ -14,6 +15,7 @@
 //!   protocol.
 
 pub mod camera;
+pub mod controller;
 pub mod dataset;
 pub mod leds;
 pub mod lightset;
