@@ -8,8 +8,11 @@
 //!   least squares, robust least squares), tiling.
 //! - [`store`]: capture folders on disk and their SQLite catalogue.
 //! - [`robot`]: the TCP line protocol that robot controllers speak.
+//! - [`calib`]: calibration: light directions (mirror spheres), intensities (white target),
+//!   automatic object masks.
 //! - [`config`]: the TOML configuration, with flag and environment overrides.
 
+pub mod calib;
 pub mod cli;
 pub mod config;
 pub mod hw;

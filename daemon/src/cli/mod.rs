@@ -4,6 +4,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+pub mod calibrate;
 pub mod eval;
 pub mod leds;
 pub mod reconstruct;
@@ -33,6 +34,9 @@ pub enum Command {
     Reconstruct(reconstruct::Args),
     /// Compare a normal map with ground truth.
     Eval(eval::Args),
+    /// Calibrate the rig: light directions, light intensities, object masks.
+    #[command(subcommand)]
+    Calibrate(calibrate::Command),
 }
 
 /// Parses the command line, sets up logging and runs the subcommand; errors are printed
@@ -45,6 +49,7 @@ pub fn main() -> ExitCode {
         Command::Leds(c) => leds::run(c),
         Command::Reconstruct(a) => reconstruct::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::Calibrate(c) => calibrate::run(c),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,44 @@
+//! Calibration of the rig: light directions from mirror spheres, light intensities from a
+//! white target, and automatic object masks.
+//!
+//! Coordinates: image points are (x, y) = (column, row) with pixel centres on whole
+//! numbers; directions and positions are in the workspace frame (x right, y up, z toward
+//! the camera, orthographic view along -z).
+//!
+//! # Layout
+//! - [`lights`]: [`calibrate_lights`], directions (and LED positions) from sphere frames,
+//!   writing DiLiGenT or Relight `.lp` light files.
+//! - [`sphere`]: finding the spheres' outlines (mask edge or sub-pixel edges in the frames).
+//! - [`highlight`]: one frame's highlight on a sphere, or why it was rejected.
+//! - [`near`]: placing the LEDs from two spheres' rays, or one sphere and the LEDs' plane.
+//! - [`report`]: the report image (outlines, numbered highlights).
+//! - [`intensities`]: [`calibrate_intensities`] from a white card or matte sphere, and
+//!   per-LED flat fields.
+//! - [`mask`]: [`auto_mask`], the object mask from a stack when a request brings none.
+//! - [`circle`]: circle fitting (algebraic, robust geometric) and sub-pixel edges.
+//! - [`morph`]: binary morphology (distance transform, open, close, holes, components).
+//! - [`raster`], [`linalg`]: small image and linear-algebra helpers.
+//! - [`error`]: the error type, [`CalibError`].
+
+pub mod circle;
+pub mod error;
+pub mod highlight;
+pub mod intensities;
+pub mod lights;
+pub mod linalg;
+pub mod mask;
+pub mod morph;
+pub mod near;
+pub mod raster;
+pub mod report;
+pub mod sphere;
+
+pub use error::{CalibError, Result};
+pub use highlight::{Highlight, HighlightOptions, Rejection};
+pub use intensities::{
+    IntensityCalibration, IntensityOptions, Normalise, Target, calibrate_intensities, flat_fields,
+};
+pub use lights::{LightCalibration, LightFormat, LightOptions, LightResult, calibrate_lights};
+pub use mask::{AutoMask, MaskOptions, auto_mask};
+pub use near::Geometry;
+pub use sphere::{Sphere, SphereOptions};

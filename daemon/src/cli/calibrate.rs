@@ -1,0 +1,327 @@
+//! `rigd calibrate ...`: measure a rig's light directions (mirror spheres), light
+//! intensities (white target) and cut object masks, from DiLiGenT-layout folders.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use rig_diligent::folder::{self, Frames};
+use rig_diligent::{lightfile, npy, png};
+
+use crate::calib::{
+    self, Geometry, IntensityOptions, LightFormat, LightOptions, MaskOptions, Normalise, Target,
+};
+
+/// The `calibrate` subcommands.
+#[derive(Debug, clap::Subcommand)]
+pub enum Command {
+    /// Light directions (and LED positions) from frames of one or two mirror spheres.
+    Lights(LightsArgs),
+    /// Relative light intensities (and flat fields) from frames of a white target.
+    Intensities(IntensitiesArgs),
+    /// An object mask from a stack (max over frames less the dark frame, Otsu, morphology).
+    Mask(MaskArgs),
+}
+
+/// Light file formats on the command line.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum FormatArg {
+    /// DiLiGenT's light_directions.txt (`x y z` per line).
+    Diligent,
+    /// Relight's .lp (the count, then `filename x y z`).
+    Lp,
+}
+
+/// Arguments of `rigd calibrate lights`.
+#[derive(Debug, clap::Args)]
+pub struct LightsArgs {
+    /// Folder of sphere frames: filenames.txt and the frames; mask.png (the spheres) and
+    /// dark.png if taken.
+    pub dir: PathBuf,
+    /// Light file to write.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Report image (PNG): outlines and numbered highlights.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Format of --out; by default `.lp` files are Relight's, others DiLiGenT's.
+    #[arg(long, value_enum)]
+    pub format: Option<FormatArg>,
+    /// Mask of the spheres, instead of the folder's mask.png.
+    #[arg(long)]
+    pub mask: Option<PathBuf>,
+    /// Write the accepted lights only, instead of failing when some are rejected.
+    #[arg(long)]
+    pub skip_rejected: bool,
+    /// The spheres' diameter in world units (mm): LED positions in those units.
+    #[arg(long)]
+    pub sphere_diameter: Option<f64>,
+    /// Height of the LEDs' plane above the spheres' centres (world units): lets one
+    /// sphere place the LEDs.
+    #[arg(long)]
+    pub led_height: Option<f64>,
+    /// Write LED positions (`x y z` per light) here (needs two spheres or --led-height).
+    #[arg(long)]
+    pub positions: Option<PathBuf>,
+    /// Largest highlight, as a fraction of the sphere's disk area.
+    #[arg(long, default_value_t = 0.01)]
+    pub max_blob: f32,
+    /// Least height of a highlight above the sphere (full scale = 1).
+    #[arg(long, default_value_t = 0.05)]
+    pub min_contrast: f32,
+}
+
+/// Arguments of `rigd calibrate intensities`.
+#[derive(Debug, clap::Args)]
+pub struct IntensitiesArgs {
+    /// Folder of white-target frames (filenames.txt, frames; mask.png and dark.png if taken).
+    pub dir: PathBuf,
+    /// Intensity file to write (light_intensities.txt format: `r g b` per frame).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Light directions (DiLiGenT or .lp, matched by file name); default
+    /// DIR/light_directions.txt.
+    #[arg(long)]
+    pub lights: Option<PathBuf>,
+    /// The target.
+    #[arg(long, value_enum, default_value = "card")]
+    pub target: TargetArg,
+    /// Normalise each channel to mean 1 (white-balance on the target) instead of the mean
+    /// over all channels.
+    #[arg(long)]
+    pub per_channel: bool,
+    /// Write each LED's flat field (float32 H x W x 3 `.npy`, named after its frame) here.
+    #[arg(long)]
+    pub flat_field: Option<PathBuf>,
+    /// Degree of the polynomial that smooths the flat fields.
+    #[arg(long, default_value_t = 4)]
+    pub degree: usize,
+    /// Mask of the target, instead of the folder's mask.png.
+    #[arg(long)]
+    pub mask: Option<PathBuf>,
+}
+
+/// Targets on the command line.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum TargetArg {
+    /// A flat white card facing the camera.
+    Card,
+    /// A matte white sphere.
+    Sphere,
+}
+
+/// Arguments of `rigd calibrate mask`.
+#[derive(Debug, clap::Args)]
+pub struct MaskArgs {
+    /// Folder of frames (filenames.txt, frames; dark.png if taken).
+    pub dir: PathBuf,
+    /// Mask to write (8-bit PNG, 255 on the object).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Fixed threshold on max-over-frames less dark (0..1) instead of Otsu's.
+    #[arg(long)]
+    pub threshold: Option<f32>,
+    /// Opening radius, pixels.
+    #[arg(long, default_value_t = 1.5)]
+    pub open: f32,
+    /// Closing radius, pixels.
+    #[arg(long, default_value_t = 2.5)]
+    pub close: f32,
+    /// Keep components of at least this fraction of the largest (1: the largest only).
+    #[arg(long, default_value_t = 0.1)]
+    pub min_fraction: f32,
+}
+
+/// Runs a `calibrate` subcommand.
+pub fn run(command: Command) -> anyhow::Result<()> {
+    match command {
+        Command::Lights(a) => lights(a),
+        Command::Intensities(a) => intensities(a),
+        Command::Mask(a) => mask(a),
+    }
+}
+
+fn read(dir: &Path) -> anyhow::Result<Frames> {
+    folder::read_frames(dir).with_context(|| format!("reading the frames of {}", dir.display()))
+}
+
+fn lights(a: LightsArgs) -> anyhow::Result<()> {
+    let frames = read(&a.dir)?;
+    let mut opts = LightOptions {
+        geometry: Geometry {
+            sphere_diameter: a.sphere_diameter,
+            led_plane_height: a.led_height,
+        },
+        ..LightOptions::default()
+    };
+    opts.highlight.max_blob_fraction = a.max_blob;
+    opts.highlight.min_contrast = a.min_contrast;
+    if let Some(m) = &a.mask {
+        opts.mask = Some(png::read_mask(m)?);
+    }
+    let cal = calib::calibrate_lights(&frames, &opts)?;
+    print!("{}", cal.summary());
+    if let Some(r) = &a.report {
+        calib::report::write_report(r, &cal)?;
+        println!("report: {}", r.display());
+    }
+    let format = match a.format {
+        Some(FormatArg::Diligent) => LightFormat::Diligent,
+        Some(FormatArg::Lp) => LightFormat::Lp,
+        None => LightFormat::from_path(&a.out),
+    };
+    let n = cal.write_directions(&a.out, format, a.skip_rejected)?;
+    println!(
+        "{n} of {} light directions: {}",
+        cal.lights.len(),
+        a.out.display()
+    );
+    if let Some(p) = &a.positions {
+        let n = cal.write_positions(p, a.skip_rejected)?;
+        let unit = if cal.world_units {
+            "world units"
+        } else {
+            "pixels"
+        };
+        println!("{n} LED positions ({unit}): {}", p.display());
+    }
+    Ok(())
+}
+
+/// Reads light directions for the frames `names`: a DiLiGenT file in frame order, or a
+/// `.lp` file matched by file name.
+pub fn read_directions(path: &Path, names: &[String]) -> anyhow::Result<Vec<[f32; 3]>> {
+    if LightFormat::from_path(path) == LightFormat::Lp {
+        let entries = lightfile::read_lp(path)?;
+        names
+            .iter()
+            .map(|n| {
+                entries
+                    .iter()
+                    .find(|e| {
+                        Path::new(&e.filename).file_name().and_then(|f| f.to_str()) == Some(n)
+                    })
+                    .map(|e| e.direction)
+                    .with_context(|| format!("{} has no light for frame {n}", path.display()))
+            })
+            .collect()
+    } else {
+        let d = lightfile::read_triples(path)?;
+        if d.len() != names.len() {
+            bail!(
+                "{} has {} directions for {} frames",
+                path.display(),
+                d.len(),
+                names.len()
+            );
+        }
+        Ok(d)
+    }
+}
+
+fn intensities(a: IntensitiesArgs) -> anyhow::Result<()> {
+    let frames = read(&a.dir)?;
+    let lights_path = a
+        .lights
+        .clone()
+        .unwrap_or_else(|| a.dir.join(folder::names::DIRECTIONS));
+    let lights = read_directions(&lights_path, &frames.names)?;
+    let mut opts = IntensityOptions {
+        target: match a.target {
+            TargetArg::Card => Target::Card,
+            TargetArg::Sphere => Target::Sphere,
+        },
+        normalise: if a.per_channel {
+            Normalise::PerChannel
+        } else {
+            Normalise::Mean
+        },
+        ..IntensityOptions::default()
+    };
+    opts.mask = match &a.mask {
+        Some(m) => Some(png::read_mask(m)?),
+        None => frames.mask.clone(),
+    };
+    let cal = calib::calibrate_intensities(&frames.frames, frames.dark.as_ref(), &lights, &opts)?;
+    println!(
+        "target: {} pixels ({:?})",
+        cal.region.iter().filter(|&&b| b).count(),
+        cal.source
+    );
+    for (k, (e, s)) in cal.intensities.iter().zip(&cal.spread).enumerate() {
+        println!(
+            "light {:>3} {}: {:.4} {:.4} {:.4}   spread over the target {:.1} % {:.1} % {:.1} % ({} px)",
+            k + 1,
+            frames.names[k],
+            e[0],
+            e[1],
+            e[2],
+            100.0 * s[0],
+            100.0 * s[1],
+            100.0 * s[2],
+            cal.pixels[k]
+        );
+    }
+    lightfile::write_triples(&a.out, &cal.intensities)?;
+    println!(
+        "{} light intensities: {}",
+        cal.intensities.len(),
+        a.out.display()
+    );
+    if let Some(dir) = &a.flat_field {
+        let maps = calib::flat_fields(
+            &frames.frames,
+            frames.dark.as_ref(),
+            &lights,
+            &cal,
+            a.degree,
+            opts.min_shading,
+            opts.saturation,
+        )?;
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        for (name, m) in frames.names.iter().zip(&maps) {
+            let stem = Path::new(name)
+                .file_stem()
+                .and_then(|s| s.to_str())
+                .unwrap_or(name);
+            npy::write_normals(&dir.join(format!("{stem}.npy")), m)?;
+        }
+        println!("{} flat fields: {}", maps.len(), dir.display());
+    }
+    Ok(())
+}
+
+fn mask(a: MaskArgs) -> anyhow::Result<()> {
+    let frames = read(&a.dir)?;
+    let opts = MaskOptions {
+        threshold: a.threshold,
+        open_radius: a.open,
+        close_radius: a.close,
+        min_component_fraction: a.min_fraction,
+        ..MaskOptions::default()
+    };
+    let m = calib::auto_mask(&frames.frames, frames.dark.as_ref(), &opts)?;
+    let px: usize = m.components.iter().sum();
+    println!(
+        "threshold {:.4} (edge {:.4}); object level {:.4}, background {:.4}; {} component(s), {} px{}",
+        m.threshold,
+        m.edge_threshold,
+        m.object_level,
+        m.background_level,
+        m.components.len(),
+        px,
+        if frames.dark.is_some() {
+            ""
+        } else {
+            " (no dark.png: max over frames only)"
+        }
+    );
+    if let Some(given) = &frames.mask {
+        println!(
+            "IoU with the folder's mask.png: {:.4}",
+            calib::mask::iou(&m.mask, given)
+        );
+    }
+    png::write_mask(&a.out, &m.mask)?;
+    println!("mask: {}", a.out.display());
+    Ok(())
+}
