@@ -37,6 +37,7 @@ fn directions_from_mask_are_within_a_tenth_of_a_degree() {
     assert!((c.r - BALL.r).abs() < 0.1, "{c:?}");
     assert!(cal.rejected().is_empty(), "{}", cal.summary());
     let worst = worst_error(&cal, &lights);
+    eprintln!("mask + sub-pixel edges: worst {worst:.4} deg");
     assert!(worst < 0.1, "worst {worst:.3} deg\n{}", cal.summary());
 }
 
@@ -54,6 +55,7 @@ fn directions_without_a_mask_use_sub_pixel_edges() {
     );
     assert!((c.r - BALL.r).abs() < 0.05, "{c:?}");
     let worst = worst_error(&cal, &lights);
+    eprintln!("no mask: worst {worst:.4} deg");
     assert!(worst < 0.1, "worst {worst:.3} deg\n{}", cal.summary());
 }
 
@@ -88,6 +90,7 @@ fn an_invisible_sphere_is_outlined_by_its_mask_alone() {
     let cal = calib::calibrate_lights(&frames, &LightOptions::default()).unwrap();
     assert_eq!(cal.spheres[0].source, calib::sphere::OutlineSource::Mask);
     let worst = worst_error(&cal, &lights);
+    eprintln!("pixel mask alone: worst {worst:.4} deg");
     assert!(worst < 0.25, "worst {worst:.3} deg\n{}", cal.summary());
     // Without the mask there is nothing to outline.
     let mut bare = frames.clone();
@@ -343,4 +346,31 @@ fn command_line_writes_lights_lp_and_report() {
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(stderr.contains("no sphere found"), "{stderr}");
     assert!(!dir.path().join("x.txt").exists());
+}
+
+/// The DiLiGenT ball is glossy, not a mirror, but its highlights are compact enough: the
+/// directions found on it agree with DiLiGenT's own (chrome-sphere) calibration to about a
+/// degree, which also pins the frame convention (y up, against the rows).
+#[test]
+fn diligent_ball_highlights_agree_with_its_light_directions() {
+    let dir = std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../shared/data/diligent-ball"
+    ));
+    let frames = rig_diligent::folder::read_frames(dir).unwrap();
+    let truth = lightfile::read_triples(&dir.join("light_directions.txt")).unwrap();
+    let cal = calib::calibrate_lights(&frames, &LightOptions::default()).unwrap();
+    assert!(cal.rejected().is_empty(), "{:?}", cal.rejected());
+    let errs: Vec<f64> = cal
+        .lights
+        .iter()
+        .zip(&truth)
+        .map(|(l, t)| angle_deg(l.direction.unwrap(), t.map(f64::from)))
+        .collect();
+    let mean = errs.iter().sum::<f64>() / errs.len() as f64;
+    let max = errs.iter().copied().fold(0.0, f64::max);
+    eprintln!(
+        "DiLiGenT ball highlights vs its light_directions.txt: mean {mean:.3}, max {max:.3} deg"
+    );
+    assert!(mean < 1.2 && max < 2.5, "mean {mean:.3}, max {max:.3}");
 }

@@ -1,6 +1,7 @@
 //! The report image of a light calibration: the maximum over frames, each sphere's fitted
 //! outline and centre (green), each accepted highlight as a yellow cross with its light's
-//! number, each rejected one that has a place as a red ring with its number.
+//! number, each rejected one that has a place as a red ring with its number (an ambiguous
+//! one's second peak as a smaller red ring).
 
 use std::path::Path;
 
@@ -33,6 +34,9 @@ struct Canvas {
     img: RgbImage,
     /// Output pixels per input pixel.
     scale: u32,
+    /// Input image point of the output's top-left pixel (the crop's corner).
+    x0: f64,
+    y0: f64,
 }
 
 impl Canvas {
@@ -45,7 +49,10 @@ impl Canvas {
     /// Input image point to output pixel.
     fn map(&self, x: f64, y: f64) -> (f64, f64) {
         let s = f64::from(self.scale);
-        (x * s + (s - 1.0) / 2.0, y * s + (s - 1.0) / 2.0)
+        (
+            (x - self.x0) * s + (s - 1.0) / 2.0,
+            (y - self.y0) * s + (s - 1.0) / 2.0,
+        )
     }
 
     fn circle(&mut self, x: f64, y: f64, r_out: f64, thick: i64, c: Rgb<u8>) {
@@ -114,25 +121,55 @@ fn rejection_place(r: &Rejection) -> Option<[f64; 2]> {
     }
 }
 
-/// Draws the report of `cal` (see the module doc). Small images are enlarged so that the
-/// numbers are legible.
+/// Draws the report of `cal` (see the module doc), cropped to the spheres with a margin
+/// and enlarged up to 4 times so that the numbers are legible.
 pub fn render_report(cal: &LightCalibration) -> RgbImage {
     let (h, w) = cal.overview.dim();
-    let scale = (768 / h.max(w).max(1)).clamp(1, 4) as u32;
-    let mut vals: Vec<f32> = cal.overview.iter().copied().collect();
+    // Crop to the spheres and a margin: that is where everything happens.
+    let (mut x0, mut y0, mut x1, mut y1) = (w as f64, h as f64, 0.0f64, 0.0f64);
+    for sp in &cal.spheres {
+        let c = sp.circle();
+        let m = 1.25 * c.r + 8.0;
+        x0 = x0.min(c.cx - m);
+        y0 = y0.min(c.cy - m);
+        x1 = x1.max(c.cx + m);
+        y1 = y1.max(c.cy + m);
+    }
+    let cx0 = x0.floor().clamp(0.0, (w - 1) as f64) as usize;
+    let cy0 = y0.floor().clamp(0.0, (h - 1) as f64) as usize;
+    let cx1 = (x1.ceil().max(0.0) as usize).clamp(cx0, w - 1);
+    let cy1 = (y1.ceil().max(0.0) as usize).clamp(cy0, h - 1);
+    let (cw, ch) = (cx1 - cx0 + 1, cy1 - cy0 + 1);
+    let scale = (768 / ch.max(cw)).clamp(1, 4) as u32;
+    let mut vals: Vec<f32> = cal
+        .overview
+        .slice(ndarray::s![cy0..=cy1, cx0..=cx1])
+        .iter()
+        .copied()
+        .collect();
     vals.sort_unstable_by(f32::total_cmp);
     let top = vals[((vals.len() - 1) as f64 * 0.995) as usize].max(1e-6);
-    let mut img = RgbImage::new(w as u32 * scale, h as u32 * scale);
+    let mut img = RgbImage::new(cw as u32 * scale, ch as u32 * scale);
     for (x, y, p) in img.enumerate_pixels_mut() {
-        let v = cal.overview[[(y / scale) as usize, (x / scale) as usize]];
+        let v = cal.overview[[cy0 + (y / scale) as usize, cx0 + (x / scale) as usize]];
         // Square root: the dim sphere body shows beside the saturated highlights.
         let g = ((v / top).clamp(0.0, 1.0).sqrt() * 200.0) as u8;
         *p = Rgb([g, g, g]);
     }
-    let mut cv = Canvas { img, scale };
+    let mut cv = Canvas {
+        img,
+        scale,
+        x0: cx0 as f64,
+        y0: cy0 as f64,
+    };
     let s = f64::from(scale);
     let thick = i64::from(scale.div_ceil(2));
-    let text = if w as u32 * scale >= 500 { 2 } else { 1 };
+    // Numbers at double size unless the image is small or crowded.
+    let text = if cw as u32 * scale >= 500 && cal.lights.len() <= 40 {
+        2
+    } else {
+        1
+    };
     for sp in &cal.spheres {
         let c = sp.circle();
         cv.circle(c.cx, c.cy, c.r * s, thick, GREEN);
@@ -153,6 +190,9 @@ pub fn render_report(cal: &LightCalibration) -> RgbImage {
                     );
                 }
                 Err(r) => {
+                    if let Rejection::Ambiguous { second, .. } = r {
+                        cv.circle(second[0], second[1], 4.0 * thick as f64, thick, RED);
+                    }
                     if let Some(at) = rejection_place(r) {
                         cv.circle(at[0], at[1], 6.0 * thick as f64, thick, RED);
                         let (ox, oy) = cv.map(at[0], at[1]);
