@@ -255,6 +255,10 @@ fn two_spheres_place_near_leds() {
         let err =
             ((p[0] - led[0]).powi(2) + (p[1] - led[1]).powi(2) + (p[2] - led[2]).powi(2)).sqrt();
         let dist = (led[0].powi(2) + led[1].powi(2) + led[2].powi(2)).sqrt();
+        eprintln!(
+            "LED {led:?}: placed {:.2} % of its distance off",
+            100.0 * err / dist
+        );
         assert!(err < 0.02 * dist, "LED {led:?} placed at {p:?}");
         assert!(
             l.spread_deg > 5.0,
@@ -262,6 +266,20 @@ fn two_spheres_place_near_leds() {
             l.spread_deg
         );
     }
+    // Seen from the world origin (where an object would sit), the directions are those
+    // toward the LEDs, which neither sphere's reflection gives.
+    let at_origin = LightOptions {
+        directions_at: Some([0.0, 0.0, 0.0]),
+        ..opts.clone()
+    };
+    let cal = calib::calibrate_lights(&frames, &at_origin).unwrap();
+    let mut worst = 0.0f64;
+    for (l, led) in cal.lights.iter().zip(&leds) {
+        let e = angle_deg(l.direction.unwrap(), *led);
+        worst = worst.max(e);
+        assert!(e < 0.5, "{e:.3} deg");
+    }
+    eprintln!("two spheres, directions at the origin: worst {worst:.3} deg");
     // One sphere and the LEDs' plane place them too.
     let opts = LightOptions {
         geometry: Geometry {

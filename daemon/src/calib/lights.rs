@@ -31,6 +31,10 @@ pub struct LightOptions {
     pub geometry: Geometry,
     /// Use only this mask for the spheres (overrides the folder's `mask.png`).
     pub mask: Option<Array2<bool>>,
+    /// Give each light's direction from this world point to its LED instead of the
+    /// spheres' reflection directions: near lights seen from where the object sits. Needs
+    /// the LEDs placed; a light that cannot be placed is then rejected.
+    pub directions_at: Option<[f64; 3]>,
 }
 
 /// One light's calibration.
@@ -51,12 +55,27 @@ pub struct LightResult {
 }
 
 impl LightResult {
-    /// Why this light has no direction (the first sphere's reason), if it has none.
+    /// Why this light's highlights were rejected (the first sphere's reason), if no
+    /// sphere's was accepted.
     pub fn rejection(&self) -> Option<&Rejection> {
-        if self.direction.is_some() {
+        if self.highlights.iter().any(|h| h.is_ok()) {
             return None;
         }
         self.highlights.iter().find_map(|h| h.as_ref().err())
+    }
+
+    /// Why this light has no direction, if it has none.
+    pub fn reason(&self) -> Option<String> {
+        if self.direction.is_some() {
+            return None;
+        }
+        if let Some(r) = self.rejection() {
+            return Some(r.to_string());
+        }
+        Some(match &self.position {
+            Some(Err(e)) => format!("not placed, and directions at a point need it: {e}"),
+            _ => "no highlight".into(),
+        })
     }
 }
 
@@ -151,17 +170,35 @@ pub fn calibrate_lights(frames: &Frames, opts: &LightOptions) -> Result<LightCal
         origin: [(w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0],
     };
     let place = spheres.len() >= 2 || opts.geometry.led_plane_height.is_some();
+    if opts.directions_at.is_some() && !place {
+        return Err(CalibError::Inconsistent(
+            "directions at a point need the LEDs placed: two spheres, or one and the LEDs' \
+             plane height"
+                .into(),
+        ));
+    }
     let lights = (0..frames.frames.len())
         .map(|k| {
             let highlights: Vec<_> = per_sphere.iter().map(|hs| hs[k].clone()).collect();
-            light_result(
+            let mut r = light_result(
                 &frames.names[k],
                 highlights,
                 &spheres,
                 &world,
                 &opts.geometry,
                 place,
-            )
+            );
+            if let Some(at) = opts.directions_at {
+                r.direction = match &r.position {
+                    Some(Ok(p)) => Some(unit([
+                        p.position[0] - at[0],
+                        p.position[1] - at[1],
+                        p.position[2] - at[2],
+                    ])),
+                    _ => None,
+                };
+            }
+            r
         })
         .collect();
     Ok(LightCalibration {
@@ -241,9 +278,7 @@ impl LightCalibration {
             .enumerate()
             .filter(|(_, l)| l.direction.is_none())
             .map(|(k, l)| {
-                let why = l
-                    .rejection()
-                    .map_or_else(|| "no highlight".to_string(), ToString::to_string);
+                let why = l.reason().unwrap_or_default();
                 (k, l.name.as_str(), why)
             })
             .collect()
@@ -388,13 +423,18 @@ impl LightCalibration {
                     s.push('\n');
                 }
                 None => {
-                    let why = l.rejection().map_or_else(String::new, ToString::to_string);
+                    let why = l.reason().unwrap_or_default();
                     s.push_str(&format!("light {:>3} {}: REJECTED: {why}\n", k + 1, l.name));
                 }
             }
         }
         s
     }
+}
+
+fn unit(v: [f64; 3]) -> [f64; 3] {
+    let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    [v[0] / n, v[1] / n, v[2] / n]
 }
 
 /// The angle between two directions, degrees.

@@ -62,6 +62,11 @@ pub struct LightsArgs {
     /// Write LED positions (`x y z` per light) here (needs two spheres or --led-height).
     #[arg(long)]
     pub positions: Option<PathBuf>,
+    /// Write each light's direction from this world point `x,y,z` to its LED (needs the
+    /// LEDs placed) instead of the spheres' reflection directions; `0,0,0` is the image
+    /// centre at the depth of the spheres' centres.
+    #[arg(long, value_parser = parse_point)]
+    pub directions_at: Option<[f64; 3]>,
     /// Largest highlight, as a fraction of the sphere's disk area.
     #[arg(long, default_value_t = 0.01)]
     pub max_blob: f32,
@@ -153,6 +158,7 @@ fn lights(a: LightsArgs) -> anyhow::Result<()> {
         },
         ..LightOptions::default()
     };
+    opts.directions_at = a.directions_at;
     opts.highlight.max_blob_fraction = a.max_blob;
     opts.highlight.min_contrast = a.min_contrast;
     if let Some(m) = &a.mask {
@@ -185,6 +191,14 @@ fn lights(a: LightsArgs) -> anyhow::Result<()> {
         println!("{n} LED positions ({unit}): {}", p.display());
     }
     Ok(())
+}
+
+fn parse_point(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|f| f.trim().parse::<f64>().map_err(|e| format!("{f:?}: {e}")))
+        .collect::<Result<_, _>>()?;
+    <[f64; 3]>::try_from(v).map_err(|v| format!("expected x,y,z, got {} numbers", v.len()))
 }
 
 /// Reads light directions for the frames `names`: a DiLiGenT file in frame order, or a
