@@ -1,0 +1,247 @@
+//! `rig-sim`: renders scenes and writes training data. Parses flags and delegates.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+
+use rig_sim::dataset::{self, DatasetConfig, lights::Layout};
+use rig_sim::lightset::LightSet;
+use rig_sim::render::material::PRESETS;
+use rig_sim::render::sensor::SENSOR_PRESETS;
+use rig_sim::render::{RenderOptions, Sensor};
+use rig_sim::render_cmd::{self, RenderJob};
+use rig_sim::scenes::{self, SceneFile};
+
+#[derive(Parser)]
+#[command(
+    name = "rig-sim",
+    version,
+    about = "The simulated photometric-stereo world"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Write training shards for the network (format rig-sim-dataset/1).
+    Dataset(DatasetArgs),
+    /// Render a scene into a DiLiGenT folder with Normal_gt.npy and depth_gt.npy.
+    Render(RenderArgs),
+    /// List the built-in scenes, or print one as a scene file.
+    Scenes {
+        /// Print this scene as TOML (a starting point for your own).
+        #[arg(long)]
+        print: Option<String>,
+    },
+    /// List the material presets.
+    Materials,
+    /// Print the built-in rig as a rig file.
+    Rig,
+}
+
+#[derive(clap::Args)]
+struct RenderArgs {
+    /// A built-in scene name (see `rig-sim scenes`) or a scene file (.toml or .json).
+    #[arg(long)]
+    scene: String,
+    /// rig16, dense96, a rig file (.toml), a Relight .lp or a light_directions.txt.
+    #[arg(long, default_value = "rig16")]
+    lights: String,
+    /// Image size in pixels (square).
+    #[arg(long, default_value_t = 256)]
+    size: usize,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Sensor preset: ideal, mv8, mv12, mono12, sci16.
+    #[arg(long, default_value = "ideal")]
+    sensor: String,
+    /// Exposure in milliseconds (10 ms: a white surface facing a unit light reads 0.8).
+    #[arg(long, default_value_t = 10.0)]
+    exposure_ms: f32,
+    /// Noise seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// No cast shadows.
+    #[arg(long)]
+    no_shadows: bool,
+}
+
+#[derive(clap::Args)]
+struct DatasetArgs {
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Number of samples.
+    #[arg(long, default_value_t = 1000)]
+    samples: usize,
+    /// Images (lights) per sample.
+    #[arg(long, default_value_t = 32)]
+    images: usize,
+    /// Crop size in pixels.
+    #[arg(long, default_value_t = 32)]
+    size: usize,
+    /// Seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Most samples per shard (at most 1000).
+    #[arg(long, default_value_t = 1000)]
+    shard_size: usize,
+    /// Light layout.
+    #[arg(long, value_enum, default_value_t = Layout::Hemisphere)]
+    lights: Layout,
+    /// Largest polar angle of hemisphere lights, degrees.
+    #[arg(long, default_value_t = 70.0)]
+    max_polar: f32,
+    /// LED-to-LED brightness spread (0.3: +-30 %).
+    #[arg(long, default_value_t = 0.3)]
+    intensity_spread: f32,
+    /// Colour deviation of the lights (0.1: +-10 %).
+    #[arg(long, default_value_t = 0.1)]
+    tint: f32,
+    /// No cast shadows (attached shadows remain).
+    #[arg(long)]
+    no_shadows: bool,
+    /// The ideal noiseless 16-bit sensor for every sample.
+    #[arg(long)]
+    no_noise: bool,
+    /// Largest ambient light as a fraction of the light level.
+    #[arg(long, default_value_t = 0.0)]
+    ambient: f32,
+    /// Least fraction of a crop on the object.
+    #[arg(long, default_value_t = 0.3)]
+    min_mask: f32,
+    /// Weights of the material classes dark,metal,plastic,ceramic,matte.
+    #[arg(long, value_delimiter = ',', num_args = 5, default_values_t = [0.25, 0.30, 0.20, 0.10, 0.15])]
+    materials: Vec<f32>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Overwrite a dataset already in the folder.
+    #[arg(long)]
+    force: bool,
+}
+
+fn dataset(a: DatasetArgs) -> anyhow::Result<()> {
+    let cfg = DatasetConfig {
+        samples: a.samples,
+        images: a.images,
+        size: a.size,
+        seed: a.seed,
+        shard_size: a.shard_size,
+        lights: a.lights,
+        max_polar_deg: a.max_polar,
+        intensity_spread: a.intensity_spread,
+        tint: a.tint,
+        shadows: !a.no_shadows,
+        noise: !a.no_noise,
+        ambient: a.ambient,
+        min_mask: a.min_mask,
+        material_weights: [
+            a.materials[0],
+            a.materials[1],
+            a.materials[2],
+            a.materials[3],
+            a.materials[4],
+        ],
+        ..DatasetConfig::default()
+    };
+    let mut pool = rayon::ThreadPoolBuilder::new();
+    if let Some(n) = a.threads {
+        pool = pool.num_threads(n);
+    }
+    let pool = pool.build().context("thread pool")?;
+    let progress = |done: usize, all: usize, s: f64| {
+        if done == all || done % 1000 < 64 {
+            eprintln!(
+                "{done}/{all} samples, {s:.1} s ({:.0} samples/s)",
+                done as f64 / s.max(1e-9)
+            );
+        }
+    };
+    let t0 = std::time::Instant::now();
+    pool.install(|| dataset::generate(&cfg, &a.out, a.force, &progress))?;
+    println!(
+        "wrote {} samples to {} in {:.1} s on {} threads",
+        cfg.samples,
+        a.out.display(),
+        t0.elapsed().as_secs_f64(),
+        pool.current_num_threads()
+    );
+    Ok(())
+}
+
+fn render(a: RenderArgs) -> anyhow::Result<()> {
+    anyhow::ensure!((1..=8192).contains(&a.size), "--size must lie in 1..=8192");
+    let world = SceneFile::load(&a.scene)?.build()?;
+    let lights = LightSet::load(&a.lights)?;
+    let sensor = Sensor::preset(&a.sensor).with_context(|| {
+        format!(
+            "no sensor preset {:?} (known: {})",
+            a.sensor,
+            SENSOR_PRESETS.join(", ")
+        )
+    })?;
+    let job = RenderJob {
+        world,
+        lights,
+        size: a.size,
+        sensor,
+        exposure_s: a.exposure_ms * 1e-3,
+        seed: a.seed,
+        options: RenderOptions {
+            cast_shadows: !a.no_shadows,
+            ..RenderOptions::default()
+        },
+    };
+    let t0 = std::time::Instant::now();
+    let out = render_cmd::render(&job);
+    render_cmd::write(&a.out, &job, &out)?;
+    println!(
+        "rendered {} frames of {}x{} ({} object pixels) into {} in {:.2} s",
+        out.stack.len(),
+        a.size,
+        a.size,
+        out.stack.mask_pixels(),
+        a.out.display(),
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+fn main() -> anyhow::Result<()> {
+    match Cli::parse().command {
+        Command::Dataset(a) => dataset(a),
+        Command::Render(a) => render(a),
+        Command::Scenes { print: Some(name) } => {
+            let s =
+                scenes::builtin(&name).with_context(|| format!("no built-in scene {name:?}"))?;
+            print!("{}", toml::to_string(&s)?);
+            Ok(())
+        }
+        Command::Scenes { print: None } => {
+            for name in scenes::BUILTIN {
+                println!("{name:18} {}", scenes::builtin(name).expect("listed").about);
+            }
+            Ok(())
+        }
+        Command::Materials => {
+            for p in PRESETS {
+                println!(
+                    "{:18} {:8} {}",
+                    p.name,
+                    format!("{:?}", p.class).to_lowercase(),
+                    p.about
+                );
+            }
+            Ok(())
+        }
+        Command::Rig => {
+            print!("{}", toml::to_string(&rig_sim::rig::rig16_config())?);
+            Ok(())
+        }
+    }
+}
