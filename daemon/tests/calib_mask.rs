@@ -78,6 +78,48 @@ fn mask_without_dark_frame_uses_the_maximum_only() {
 }
 
 #[test]
+fn a_black_glossy_object_on_a_lit_table() {
+    // The table is bright under every LED; the object is black but for one broad highlight
+    // per frame, somewhere else each time.
+    let (h, w) = (120, 150);
+    let inside = |x: usize, y: usize| {
+        ((x as f64 - 70.0) / 40.0).powi(2) + ((y as f64 - 62.0) / 28.0).powi(2) <= 1.0
+    };
+    let truth = Array2::from_shape_fn((h, w), |(y, x)| inside(x, y));
+    let lights = rig_lights(16);
+    let mut rng = Rng::new(9);
+    let frames: Vec<_> = lights
+        .iter()
+        .enumerate()
+        .map(|(k, l)| {
+            let (hx, hy) = (70.0 + 25.0 * l[0], 62.0 - 18.0 * l[1]);
+            Array3::from_shape_fn((h, w, 3), |(y, x, _)| {
+                let v = if inside(x, y) {
+                    let d2 = (x as f64 - hx).powi(2) + (y as f64 - hy).powi(2);
+                    0.02 + 0.95 * (-d2 / (2.0 * 8.0f64.powi(2))).exp()
+                } else {
+                    0.45 * l[2] * (1.0 + 0.002 * k as f64)
+                };
+                (v + 0.004 * rng.gauss()).clamp(0.0, 1.0) as f32
+            })
+        })
+        .collect();
+    let m = calib::auto_mask(&frames, None, &MaskOptions::default()).unwrap();
+    assert!(m.dark_object, "{m:?}");
+    let iou = calib::mask::iou(&m.mask, &truth);
+    eprintln!("black glossy object on a lit table: IoU {iou:.4}");
+    assert!(iou > 0.99, "IoU {iou:.4}");
+    // The plain maximum sees the highlights, not the object.
+    let plain = MaskOptions {
+        rank: Some(1),
+        ..MaskOptions::default()
+    };
+    let iou1 =
+        calib::auto_mask(&frames, None, &plain).map_or(0.0, |m| calib::mask::iou(&m.mask, &truth));
+    assert!(iou1 < 0.9, "rank 1: IoU {iou1:.4}");
+}
+
+#[test]
 fn components_are_kept_by_size() {
     let (h, w) = (100, 160);
     let truth = Array2::from_shape_fn((h, w), |(y, x)| {
@@ -120,6 +162,16 @@ fn uniform_frames_have_no_object() {
     )
     .unwrap_err();
     assert!(e.to_string().contains("dark frame"), "{e}");
+    // An object as bright as the table it sits on: an error, not a wrong mask.
+    let frames = vec![Array3::from_shape_fn((60, 60, 3), |(y, x, _)| {
+        if (x as f64 - 30.0).powi(2) + (y as f64 - 30.0).powi(2) < 200.0 {
+            0.6
+        } else {
+            0.45
+        }
+    })];
+    let e = calib::auto_mask(&frames, None, &MaskOptions::default()).unwrap_err();
+    assert!(e.to_string().contains("times apart"), "{e}");
 }
 
 #[test]

@@ -32,9 +32,27 @@ pub struct MaskOptions {
     pub min_component_fraction: f32,
     /// Drop components smaller than this many pixels (the largest is always kept).
     pub min_component_pixels: usize,
-    /// The object's mean score must be at least this many times the background's, else
-    /// [`CalibError::NoContrast`].
+    /// The brighter class's mean score must be at least this many times the darker's,
+    /// else [`CalibError::NoContrast`].
     pub min_contrast: f32,
+    /// Whether the object is the brighter or the darker class.
+    pub polarity: Polarity,
+    /// Which largest value over frames scores a pixel (see [`score_image`]); `None`:
+    /// [`default_rank`].
+    pub rank: Option<usize>,
+}
+
+/// Which of Otsu's two classes is the object.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Polarity {
+    /// The class that does not run along the image border: a bright object on a dark
+    /// cloth, or a dark (black, mirror) object on a lit table.
+    #[default]
+    Auto,
+    /// The brighter class.
+    Bright,
+    /// The darker class.
+    Dark,
 }
 
 impl Default for MaskOptions {
@@ -49,6 +67,8 @@ impl Default for MaskOptions {
             min_component_fraction: 0.1,
             min_component_pixels: 64,
             min_contrast: 2.5,
+            polarity: Polarity::Auto,
+            rank: None,
         }
     }
 }
@@ -60,22 +80,50 @@ pub struct AutoMask {
     pub mask: Array2<bool>,
     /// The threshold on the score image that found the object's core.
     pub threshold: f32,
-    /// The lower threshold that grew the core to its edge.
+    /// The threshold that grew the core to its edge (lower than `threshold` for a bright
+    /// object, higher for a dark one).
     pub edge_threshold: f32,
-    /// Mean score of the pixels above and below the threshold.
+    /// Mean score of the object's class.
     pub object_level: f32,
-    /// Mean score of the background.
+    /// Mean score of the background's class.
     pub background_level: f32,
+    /// Whether the object is the darker class (a black or mirror object on a lit table).
+    pub dark_object: bool,
     /// Areas (pixels) of the components kept, largest first.
     pub components: Vec<usize>,
 }
 
-/// The score image: per pixel the brightest channel's maximum over the frames, less the
-/// dark frame when there is one. An object lit from any side is bright in it, the
-/// background (which no LED lights) stays dark.
-pub fn score_image(frames: &[Array3<f32>], dark: Option<&Array3<f32>>) -> Result<Array2<f32>> {
-    raster::check_frames(frames, dark)?;
-    Ok(raster::max_over(&raster::greys(frames, dark)))
+/// The score image: per pixel the brightest channel's `rank`-th largest value over the
+/// frames (1: the maximum), less the dark frame when there is one. An object lit from any
+/// side is bright in it, a background no LED lights stays dark; a rank above 1 drops the
+/// highlights that a mirror-like surface shows in one or two frames.
+pub fn score_image(
+    frames: &[Array3<f32>],
+    dark: Option<&Array3<f32>>,
+    rank: usize,
+) -> Result<Array2<f32>> {
+    let (h, w) = raster::check_frames(frames, dark)?;
+    let greys = raster::greys(frames, dark);
+    let rank = rank.clamp(1, greys.len());
+    if rank == 1 {
+        return Ok(raster::max_over(&greys));
+    }
+    let mut buf = vec![0f32; greys.len()];
+    Ok(Array2::from_shape_fn((h, w), |(y, x)| {
+        for (b, g) in buf.iter_mut().zip(&greys) {
+            *b = g[[y, x]];
+        }
+        let (_, v, _) = buf.select_nth_unstable_by(rank - 1, |a, b| b.total_cmp(a));
+        *v
+    }))
+}
+
+/// The rank [`auto_mask`] uses for `q` frames: 30 % of them (5 of 16, 29 of 96; the
+/// maximum below 5 frames). A diffuse surface is lit by about half the LEDs of a ring, so it
+/// stays bright; a mirror's highlights, in one to three frames each, drop out, and a black
+/// or mirror object on a lit table shows as the dark region it is.
+pub fn default_rank(q: usize) -> usize {
+    ((q * 3 + 5) / 10).max(1)
 }
 
 /// Otsu's threshold of `values` over 256 bins spanning their minimum to their 99.9th
@@ -121,27 +169,28 @@ pub fn otsu(values: &[f32]) -> Option<f32> {
 }
 
 /// An object mask from the frames of a stack (and its dark frame, if taken): the score
-/// image ([`score_image`]) thresholded by Otsu (or `opts.threshold`), the object's core
-/// grown to its dimmer edge by hysteresis, then opened, closed, its holes filled, and the
-/// largest component kept with those of comparable size.
+/// image ([`score_image`]) thresholded by Otsu (or `opts.threshold`); the object is the
+/// class that does not run along the image border (usually the brighter; the darker for a
+/// black or mirror object on a lit table); its core is grown to its edge by hysteresis,
+/// then opened, closed, its holes filled, and the largest component kept with those of
+/// comparable size.
 ///
 /// Fails with [`CalibError::NoContrast`] when nothing stands out from the background (the
-/// object fills the view, the frames are dark), and [`CalibError::Inconsistent`] when the
-/// frames differ in size.
+/// object fills the view, the frames are dark, object and table are as bright), and
+/// [`CalibError::Inconsistent`] when the frames differ in size.
 pub fn auto_mask(
     frames: &[Array3<f32>],
     dark: Option<&Array3<f32>>,
     opts: &MaskOptions,
 ) -> Result<AutoMask> {
-    let score = score_image(frames, dark)?;
+    let rank = opts.rank.unwrap_or_else(|| default_rank(frames.len()));
+    let score = score_image(frames, dark, rank)?;
     mask_from_score(&score, opts)
 }
 
 /// [`auto_mask`] on a score image already computed.
 pub fn mask_from_score(score: &Array2<f32>, opts: &MaskOptions) -> Result<AutoMask> {
-    let values = score
-        .as_slice_memory_order()
-        .map_or_else(|| score.iter().copied().collect(), <[f32]>::to_vec);
+    let values: Vec<f32> = score.iter().copied().collect();
     let threshold = match opts.threshold {
         Some(t) => t,
         None => otsu(&values)
@@ -159,31 +208,57 @@ pub fn mask_from_score(score: &Array2<f32>, opts: &MaskOptions) -> Result<AutoMa
     }
     if n1 == 0 || n0 == 0 {
         return Err(CalibError::NoContrast(format!(
-            "threshold {threshold:.4} leaves {} pixels above and {} below",
-            n1, n0
+            "threshold {threshold:.4} leaves {n1} pixels above and {n0} below"
         )));
     }
-    let (object_level, background_level) = ((s1 / n1 as f64) as f32, (s0 / n0 as f64) as f32);
-    if opts.threshold.is_none() && object_level < opts.min_contrast * background_level.max(1e-4) {
+    let (bright, dark) = ((s1 / n1 as f64) as f32, (s0 / n0 as f64) as f32);
+    if opts.threshold.is_none() && bright < opts.min_contrast * dark.max(1e-4) {
         return Err(CalibError::NoContrast(format!(
-            "the brighter class averages {object_level:.4}, the darker {background_level:.4}: \
-             less than {} times apart",
+            "the brighter class averages {bright:.4}, the darker {dark:.4}: less than {} times \
+             apart (the object needs a background darker or brighter than itself)",
             opts.min_contrast
         )));
     }
-    let core = score.mapv(|v| v > threshold);
-    let edge_threshold = if opts.threshold.is_none() {
-        let mut dark: Vec<f32> = values.iter().copied().filter(|v| *v <= threshold).collect();
-        let bg = raster::median(&mut dark).unwrap_or(background_level);
-        let mut dev: Vec<f32> = dark.iter().map(|v| (v - bg).abs()).collect();
+    // The background is the class along the image border.
+    let bright_border = border_fraction(&score.mapv(|v| v > threshold));
+    let dark_object = match opts.polarity {
+        Polarity::Bright => false,
+        Polarity::Dark => true,
+        Polarity::Auto => bright_border > 1.0 - bright_border,
+    };
+    let object_border = if dark_object {
+        1.0 - bright_border
+    } else {
+        bright_border
+    };
+    if opts.polarity == Polarity::Auto && object_border > 0.5 {
+        return Err(CalibError::NoContrast(format!(
+            "both classes cover half the image border ({:.0} % bright): no object stands \
+             apart from a background",
+            100.0 * bright_border
+        )));
+    }
+    // Work on a score where the object is bright.
+    let sign = if dark_object { -1.0 } else { 1.0 };
+    let s = score.mapv(|v| sign * v);
+    let t = sign * threshold;
+    let core = s.mapv(|v| v > t);
+    let edge = if opts.threshold.is_none() {
+        let mut bgv: Vec<f32> = values
+            .iter()
+            .map(|v| sign * v)
+            .filter(|v| *v <= t)
+            .collect();
+        let bg = raster::median(&mut bgv).unwrap_or(t);
+        let mut dev: Vec<f32> = bgv.iter().map(|v| (v - bg).abs()).collect();
         let sigma = 1.4826 * raster::median(&mut dev).unwrap_or(0.0);
         let by_noise = bg + opts.edge_sigmas * sigma;
-        let by_fraction = bg + opts.edge_fraction.clamp(0.0, 1.0) * (threshold - bg);
-        by_noise.max(by_fraction).min(threshold)
+        let by_fraction = bg + opts.edge_fraction.clamp(0.0, 1.0) * (t - bg);
+        by_noise.max(by_fraction).min(t)
     } else {
-        threshold
+        t
     };
-    let mut mask = grow(&core, &score.mapv(|v| v > edge_threshold));
+    let mut mask = grow(&core, &s.mapv(|v| v > edge));
     mask = morph::open(&mask, opts.open_radius);
     mask = morph::close(&mask, opts.close_radius);
     if opts.fill_holes {
@@ -199,14 +274,33 @@ pub fn mask_from_score(score: &Array2<f32>, opts: &MaskOptions) -> Result<AutoMa
             "nothing is left of the object after opening".into(),
         ));
     }
+    let (object_level, background_level) = if dark_object {
+        (dark, bright)
+    } else {
+        (bright, dark)
+    };
     Ok(AutoMask {
         mask,
         threshold,
-        edge_threshold,
+        edge_threshold: sign * edge,
         object_level,
         background_level,
+        dark_object,
         components,
     })
+}
+
+/// The fraction of the image's border pixels that are `true`.
+fn border_fraction(m: &Array2<bool>) -> f64 {
+    let (h, w) = m.dim();
+    let (mut on, mut all) = (0usize, 0usize);
+    for ((y, x), &v) in m.indexed_iter() {
+        if y == 0 || x == 0 || y + 1 == h || x + 1 == w {
+            all += 1;
+            on += usize::from(v);
+        }
+    }
+    on as f64 / all.max(1) as f64
 }
 
 /// The components of `weak` that contain a pixel of `core` (8-connected).

@@ -39,6 +39,6 @@ pub use intensities::{
     IntensityCalibration, IntensityOptions, Normalise, Target, calibrate_intensities, flat_fields,
 };
 pub use lights::{LightCalibration, LightFormat, LightOptions, LightResult, calibrate_lights};
-pub use mask::{AutoMask, MaskOptions, auto_mask};
+pub use mask::{AutoMask, MaskOptions, Polarity, auto_mask};
 pub use near::Geometry;
 pub use sphere::{Sphere, SphereOptions};

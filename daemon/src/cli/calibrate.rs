@@ -134,6 +134,10 @@ pub struct MaskArgs {
     /// Keep components of at least this fraction of the largest (1: the largest only).
     #[arg(long, default_value_t = 0.1)]
     pub min_fraction: f32,
+    /// Score pixels by their RANK-th largest value over frames (1: the maximum); default
+    /// an eighth of the frames.
+    #[arg(long)]
+    pub rank: Option<usize>,
 }
 
 /// Runs a `calibrate` subcommand.
@@ -311,12 +315,14 @@ fn mask(a: MaskArgs) -> anyhow::Result<()> {
         open_radius: a.open,
         close_radius: a.close,
         min_component_fraction: a.min_fraction,
+        rank: a.rank,
         ..MaskOptions::default()
     };
     let m = calib::auto_mask(&frames.frames, frames.dark.as_ref(), &opts)?;
     let px: usize = m.components.iter().sum();
     println!(
-        "threshold {:.4} (edge {:.4}); object level {:.4}, background {:.4}; {} component(s), {} px{}",
+        "{} object; threshold {:.4} (edge {:.4}); object level {:.4}, background {:.4}; {} component(s), {} px{}",
+        if m.dark_object { "dark" } else { "bright" },
         m.threshold,
         m.edge_threshold,
         m.object_level,
