@@ -5,7 +5,7 @@ mod calib_support;
 
 use calib_support::*;
 use ndarray::{Array2, Array3};
-use rigd::calib::{self, IntensityOptions, Normalise, Target};
+use rigd::calib::{self, IntensityOptions, Normalise, Statistic, Target};
 
 /// Per-light RGB intensities with a spread like real LEDs'.
 fn true_intensities(n: usize) -> Vec<[f64; 3]> {
@@ -191,43 +191,50 @@ fn flat_fields_recover_uneven_beams() {
     };
     let frames = render(h, w, &lights, &e, |_, _| Some([0.0, 0.0, 1.0]), beam, 0.0);
     let fl = f32_lights(&lights);
-    let opts = IntensityOptions::default();
-    let cal = calib::calibrate_intensities(&frames, None, &fl, &opts).unwrap();
-    assert!(
-        cal.spread.iter().all(|s| s[0] > 0.03),
-        "uneven beams show as spread: {:?}",
-        cal.spread
-    );
-    let maps = calib::flat_fields(
-        &frames,
-        None,
-        &fl,
-        &cal,
-        4,
-        opts.min_shading,
-        opts.saturation,
-    )
-    .unwrap();
-    assert_eq!(maps.len(), 6);
-    for (k, m) in maps.iter().enumerate() {
-        assert_eq!(m.dim(), (h, w, 3));
-        // The flat field is the beam relative to its median over the card.
-        let mut b: Vec<f64> = (0..h)
-            .flat_map(|y| (0..w).map(move |x| (x, y)))
-            .map(|(x, y)| beam(k, x, y))
-            .collect();
-        b.sort_by(f64::total_cmp);
-        let med = b[b.len() / 2];
+    for statistic in [Statistic::Centre, Statistic::Median] {
+        let opts = IntensityOptions {
+            statistic,
+            ..IntensityOptions::default()
+        };
+        let cal = calib::calibrate_intensities(&frames, None, &fl, &opts).unwrap();
+        assert!(
+            cal.spread.iter().all(|s| s[0] > 0.03),
+            "uneven beams show as spread: {:?}",
+            cal.spread
+        );
+        let maps = calib::flat_fields(&frames, None, &fl, &cal, &opts).unwrap();
+        assert_eq!(maps.len(), 6);
         let mut worst = 0.0f64;
-        for y in 0..h {
-            for x in 0..w {
-                for c in 0..3 {
-                    let want = beam(k, x, y) / med;
-                    worst = worst.max((f64::from(m[[y, x, c]]) / want - 1.0).abs());
+        for (k, m) in maps.iter().enumerate() {
+            assert_eq!(m.dim(), (h, w, 3));
+            // The beam relative to its value at the centre (1 there), or to its median.
+            let reference = match statistic {
+                Statistic::Centre => 1.0,
+                _ => {
+                    let mut b: Vec<f64> = (0..h)
+                        .flat_map(|y| (0..w).map(move |x| (x, y)))
+                        .map(|(x, y)| beam(k, x, y))
+                        .collect();
+                    b.sort_by(f64::total_cmp);
+                    b[b.len() / 2]
+                }
+            };
+            for y in 0..h {
+                for x in 0..w {
+                    for c in 0..3 {
+                        let want = beam(k, x, y) / reference;
+                        worst = worst.max((f64::from(m[[y, x, c]]) / want - 1.0).abs());
+                    }
                 }
             }
         }
-        assert!(worst < 0.01, "light {k}: worst {:.2} %", 100.0 * worst);
+        eprintln!("flat fields ({statistic:?}): worst {:.3} %", 100.0 * worst);
+        assert!(worst < 0.01, "{statistic:?}: worst {:.2} %", 100.0 * worst);
+        // With the centre statistic the intensities are the LEDs' own, beams aside.
+        if statistic == Statistic::Centre {
+            let worst = worst_relative(&cal.intensities, &normalised(&e));
+            assert!(worst < 0.005, "worst {:.3} %", 100.0 * worst);
+        }
     }
 }
 

@@ -1,14 +1,16 @@
 //! Light intensities from a diffuse white target: a flat card facing the camera (normal
 //! +z everywhere) or a matte sphere (normals from its outline). Each pixel of the target
-//! seen under light `k` gives `e_k ∝ I_k / (n . l_k)`; the median over the target is
-//! robust to dust, texture and the odd saturated pixel. Optionally the same ratio per
-//! pixel, smoothed, is each LED's flat field (its uneven beam).
+//! seen under light `k` gives `e_k ∝ I_k / (n . l_k)`. Under near LEDs this ratio varies
+//! over the target (fall-off, beam profile), so by default a smooth polynomial is fitted to
+//! it (robustly: dust and specks are dropped) and read at the point where objects sit (the
+//! image centre; a sphere's centre); the plain median over the target is the other choice.
+//! The same fit, over the light's intensity, is its flat field.
 
 use ndarray::{Array2, Array3};
 
 use super::circle::Circle;
-use super::linalg::NormalEquations;
 use super::mask::{self, MaskOptions};
+use super::poly::Poly2;
 use super::sphere::{self, SphereOptions};
 use super::{CalibError, Result, morph, raster};
 
@@ -33,6 +35,17 @@ pub enum Normalise {
     PerChannel,
 }
 
+/// Which statistic of `I / (n . l)` over the target is the intensity.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Statistic {
+    /// A smooth fit's value at the reference point (the image centre on a card, the centre
+    /// of a sphere): the irradiance where objects sit, right under near lights too.
+    #[default]
+    Centre,
+    /// The median over the target: right for distant lights and even beams.
+    Median,
+}
+
 /// Options of [`calibrate_intensities`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct IntensityOptions {
@@ -46,6 +59,10 @@ pub struct IntensityOptions {
     pub saturation: f32,
     /// On a sphere, only pixels within this fraction of the radius are used.
     pub sphere_inner: f64,
+    /// The statistic.
+    pub statistic: Statistic,
+    /// Degree of the smooth fits (the centre value and the flat fields).
+    pub degree: usize,
     /// The target's pixels, when known (else found: the mask of the folder, the automatic
     /// mask, or the whole frame for a card that fills it).
     pub mask: Option<Array2<bool>>,
@@ -59,6 +76,8 @@ impl Default for IntensityOptions {
             min_shading: 0.2,
             saturation: 0.98,
             sphere_inner: 0.92,
+            statistic: Statistic::Centre,
+            degree: 4,
             mask: None,
         }
     }
@@ -82,7 +101,7 @@ pub enum RegionSource {
 pub struct IntensityCalibration {
     /// Relative RGB intensity per light, normalised as asked.
     pub intensities: Vec<[f32; 3]>,
-    /// The median of `I / (n . l)` per light and channel, in full-scale units.
+    /// `I / (n . l)` per light and channel by the chosen statistic, full-scale units.
     pub raw: Vec<[f64; 3]>,
     /// Relative spread over the target per light and channel (1.4826 MAD / median): the
     /// beam's unevenness plus noise; a flat field is worth it when this is large.
@@ -95,6 +114,8 @@ pub struct IntensityCalibration {
     pub source: RegionSource,
     /// The sphere's outline, for a sphere target.
     pub sphere: Option<Circle>,
+    /// Where the centre statistic was read (image point), if it was used.
+    pub reference: Option<[f64; 2]>,
 }
 
 /// The target's normal at a pixel.
@@ -182,32 +203,18 @@ pub fn calibrate_intensities(
             lights.len()
         )));
     }
+    let (h, w) = raster::check_frames(frames, dark)?;
     let (region, source, sphere) = target_region(frames, dark, opts.mask.as_ref(), opts)?;
+    let reference = match opts.statistic {
+        Statistic::Median => None,
+        Statistic::Centre => Some(reference_point(&region, sphere)?),
+    };
     let mut raw = Vec::with_capacity(frames.len());
     let mut spread = Vec::with_capacity(frames.len());
     let mut pixels = Vec::with_capacity(frames.len());
     for (k, (f, &l)) in frames.iter().zip(lights).enumerate() {
-        let l = unit(l)?;
-        let mut ratios: [Vec<f32>; 3] = Default::default();
-        for ((y, x), &inside) in region.indexed_iter() {
-            if !inside {
-                continue;
-            }
-            let n = normal_at(sphere, x, y);
-            let s = n[0] * l[0] + n[1] * l[1] + n[2] * l[2];
-            if s < opts.min_shading {
-                continue;
-            }
-            let v = [f[[y, x, 0]], f[[y, x, 1]], f[[y, x, 2]]];
-            if v.iter().any(|&c| c >= opts.saturation) {
-                continue;
-            }
-            for c in 0..3 {
-                let d = dark.map_or(0.0, |d| d[[y, x, c]]);
-                ratios[c].push((v[c] - d) / s);
-            }
-        }
-        let n = ratios[0].len();
+        let samples = ratios(f, dark, &region, sphere, unit(l)?, opts);
+        let n = samples[0].len();
         if n < 50 {
             return Err(CalibError::TooFew(format!(
                 "light {}: only {n} target pixels are lit (n . l >= {}) and unsaturated",
@@ -218,14 +225,30 @@ pub fn calibrate_intensities(
         let mut m = [0.0f64; 3];
         let mut sp = [0.0f64; 3];
         for c in 0..3 {
-            let med = raster::median(&mut ratios[c]).unwrap_or(0.0);
-            let mut dev: Vec<f32> = ratios[c].iter().map(|r| (r - med).abs()).collect();
+            let mut r: Vec<f32> = samples[c].iter().map(|s| s.2 as f32).collect();
+            let med = raster::median(&mut r).unwrap_or(0.0);
+            let mut dev: Vec<f32> = r.iter().map(|v| (v - med).abs()).collect();
             let mad = raster::median(&mut dev).unwrap_or(0.0);
-            m[c] = f64::from(med);
             sp[c] = if med > 0.0 {
                 1.4826 * f64::from(mad) / f64::from(med)
             } else {
                 f64::INFINITY
+            };
+            m[c] = match reference {
+                None => f64::from(med),
+                Some(at) => {
+                    let fit = Poly2::fit_robust(&thin(&samples[c]), opts.degree, h, w).ok_or_else(
+                        || {
+                            CalibError::TooFew(format!(
+                                "light {}: the target does not span the frame enough for a \
+                                 degree-{} fit; use the median",
+                                k + 1,
+                                opts.degree
+                            ))
+                        },
+                    )?;
+                    fit.eval(at[0], at[1])
+                }
             };
         }
         if m.iter().any(|v| v.is_nan() || *v <= 0.0) {
@@ -247,7 +270,65 @@ pub fn calibrate_intensities(
         region,
         source,
         sphere,
+        reference,
     })
+}
+
+/// Where objects sit: a sphere's centre, else the image centre when it is on the target,
+/// else the target's centroid.
+fn reference_point(region: &Array2<bool>, sphere: Option<Circle>) -> Result<[f64; 2]> {
+    if let Some(c) = sphere {
+        return Ok([c.cx, c.cy]);
+    }
+    let (h, w) = region.dim();
+    if region[[h / 2, w / 2]] {
+        return Ok([(w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0]);
+    }
+    let (mut sx, mut sy, mut n) = (0.0, 0.0, 0usize);
+    for ((y, x), &b) in region.indexed_iter() {
+        if b {
+            sx += x as f64;
+            sy += y as f64;
+            n += 1;
+        }
+    }
+    if n == 0 {
+        return Err(CalibError::TooFew("the target has no pixels".into()));
+    }
+    Ok([sx / n as f64, sy / n as f64])
+}
+
+/// Per channel, `(x, y, I / (n . l))` at every usable target pixel under light `l`.
+fn ratios(
+    f: &Array3<f32>,
+    dark: Option<&Array3<f32>>,
+    region: &Array2<bool>,
+    sphere: Option<Circle>,
+    l: [f32; 3],
+    opts: &IntensityOptions,
+) -> [Vec<(f64, f64, f64)>; 3] {
+    let mut out: [Vec<(f64, f64, f64)>; 3] = Default::default();
+    for ((y, x), &inside) in region.indexed_iter() {
+        if !inside {
+            continue;
+        }
+        let n = normal_at(sphere, x, y);
+        let s = n[0] * l[0] + n[1] * l[1] + n[2] * l[2];
+        if s < opts.min_shading || (0..3).any(|c| f[[y, x, c]] >= opts.saturation) {
+            continue;
+        }
+        for (c, o) in out.iter_mut().enumerate() {
+            let d = dark.map_or(0.0, |d| d[[y, x, c]]);
+            o.push((x as f64, y as f64, f64::from((f[[y, x, c]] - d) / s)));
+        }
+    }
+    out
+}
+
+/// At most about 40 000 evenly spread samples, enough for a smooth fit.
+fn thin(samples: &[(f64, f64, f64)]) -> Vec<(f64, f64, f64)> {
+    let stride = (samples.len() / 40_000).max(1);
+    samples.iter().step_by(stride).copied().collect()
 }
 
 /// Scales raw intensities as asked.
@@ -272,29 +353,18 @@ pub fn normalise(raw: &[[f64; 3]], how: Normalise) -> Vec<[f32; 3]> {
     }
 }
 
-/// Monomials `u^i v^j`, `i + j <= degree`.
-fn monomials(u: f64, v: f64, degree: usize, out: &mut Vec<f64>) {
-    out.clear();
-    for total in 0..=degree {
-        for j in 0..=total {
-            out.push(u.powi((total - j) as i32) * v.powi(j as i32));
-        }
-    }
-}
-
 /// Each light's flat field: per pixel and channel, the target's `I / (n . l)` over the
-/// light's [`IntensityCalibration::raw`] intensity, smoothed by a least-squares polynomial
-/// of `degree` in the image coordinates (fitted on the target, evaluated everywhere and
-/// clamped to 0.1..10). H x W x 3 per light, about 1 on average over the target: frame
-/// `k` divided by `intensity_k * flat_k` is as if every LED lit the field evenly.
+/// light's [`IntensityCalibration::raw`] intensity, smoothed by a robust least-squares
+/// polynomial of `opts.degree` in the image coordinates (fitted on the target, evaluated
+/// everywhere and clamped to 0.1..10). H x W x 3 per light; 1 at the reference point with
+/// the centre statistic, about 1 over the target with the median: frame `k` divided by
+/// `intensity_k * flat_k` is as if every LED lit the field as it lights the reference.
 pub fn flat_fields(
     frames: &[Array3<f32>],
     dark: Option<&Array3<f32>>,
     lights: &[[f32; 3]],
     cal: &IntensityCalibration,
-    degree: usize,
-    min_shading: f32,
-    saturation: f32,
+    opts: &IntensityOptions,
 ) -> Result<Vec<Array3<f32>>> {
     let (h, w) = raster::check_frames(frames, dark)?;
     if cal.region.dim() != (h, w) || lights.len() != frames.len() || cal.raw.len() != frames.len() {
@@ -302,63 +372,23 @@ pub fn flat_fields(
             "the calibration does not belong to these frames".into(),
         ));
     }
-    let (hu, hv) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
-    let coord = |x: usize, y: usize| ((x as f64 - hu) / hu.max(1.0), (y as f64 - hv) / hv.max(1.0));
-    let n_terms = (degree + 1) * (degree + 2) / 2;
-    let inside = cal.region.iter().filter(|&&b| b).count();
-    let stride = (inside / 40_000).max(1);
-    let mut basis = Vec::with_capacity(n_terms);
     let mut out = Vec::with_capacity(frames.len());
     for (k, (f, &l)) in frames.iter().zip(lights).enumerate() {
-        let l = unit(l)?;
-        let mut systems = [
-            NormalEquations::new(n_terms),
-            NormalEquations::new(n_terms),
-            NormalEquations::new(n_terms),
-        ];
-        let mut used = 0usize;
-        for (i, ((y, x), _)) in cal.region.indexed_iter().filter(|(_, b)| **b).enumerate() {
-            if i % stride != 0 {
-                continue;
-            }
-            let n = normal_at(cal.sphere, x, y);
-            let s = n[0] * l[0] + n[1] * l[1] + n[2] * l[2];
-            if s < min_shading || (0..3).any(|c| f[[y, x, c]] >= saturation) {
-                continue;
-            }
-            let (u, v) = coord(x, y);
-            monomials(u, v, degree, &mut basis);
-            for c in 0..3 {
-                let d = dark.map_or(0.0, |d| d[[y, x, c]]);
-                let r = f64::from((f[[y, x, c]] - d) / s) / cal.raw[k][c];
-                systems[c].add(&basis, r, 1.0);
-            }
-            used += 1;
-        }
-        if used < 4 * n_terms {
-            return Err(CalibError::TooFew(format!(
-                "light {}: {used} usable pixels for a flat field of {n_terms} terms",
-                k + 1
-            )));
-        }
-        let coeffs: Vec<Vec<f64>> = systems
-            .iter()
-            .map(|s| s.solve())
-            .collect::<Option<_>>()
-            .ok_or_else(|| {
+        let samples = ratios(f, dark, &cal.region, cal.sphere, unit(l)?, opts);
+        let mut map = Array3::<f32>::zeros((h, w, 3));
+        for (c, sc) in samples.iter().enumerate() {
+            let fit = Poly2::fit_robust(&thin(sc), opts.degree, h, w).ok_or_else(|| {
                 CalibError::TooFew(format!(
-                    "light {}: the target does not span the frame enough for a degree-{degree} fit",
-                    k + 1
+                    "light {}: {} usable pixels do not fit a flat field of degree {}",
+                    k + 1,
+                    sc.len(),
+                    opts.degree
                 ))
             })?;
-        let mut map = Array3::<f32>::zeros((h, w, 3));
-        for y in 0..h {
-            for x in 0..w {
-                let (u, v) = coord(x, y);
-                monomials(u, v, degree, &mut basis);
-                for c in 0..3 {
-                    let val: f64 = basis.iter().zip(&coeffs[c]).map(|(b, a)| b * a).sum();
-                    map[[y, x, c]] = val.clamp(0.1, 10.0) as f32;
+            for y in 0..h {
+                for x in 0..w {
+                    let v = fit.eval(x as f64, y as f64) / cal.raw[k][c];
+                    map[[y, x, c]] = v.clamp(0.1, 10.0) as f32;
                 }
             }
         }

@@ -17,6 +17,7 @@
 //! - [`mask`]: [`auto_mask`], the object mask from a stack when a request brings none.
 //! - [`circle`]: circle fitting (algebraic, robust geometric) and sub-pixel edges.
 //! - [`morph`]: binary morphology (distance transform, open, close, holes, components).
+//! - [`poly`]: smooth 2-D polynomial fits over the image (centre values, flat fields).
 //! - [`raster`], [`linalg`]: small image and linear-algebra helpers.
 //! - [`error`]: the error type, [`CalibError`].
 
@@ -29,6 +30,7 @@ pub mod linalg;
 pub mod mask;
 pub mod morph;
 pub mod near;
+pub mod poly;
 pub mod raster;
 pub mod report;
 pub mod sphere;
@@ -36,7 +38,8 @@ pub mod sphere;
 pub use error::{CalibError, Result};
 pub use highlight::{Highlight, HighlightOptions, Rejection};
 pub use intensities::{
-    IntensityCalibration, IntensityOptions, Normalise, Target, calibrate_intensities, flat_fields,
+    IntensityCalibration, IntensityOptions, Normalise, Statistic, Target, calibrate_intensities,
+    flat_fields,
 };
 pub use lights::{LightCalibration, LightFormat, LightOptions, LightResult, calibrate_lights};
 pub use mask::{AutoMask, MaskOptions, Polarity, auto_mask};

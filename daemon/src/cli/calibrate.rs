@@ -8,7 +8,8 @@ use rig_diligent::folder::{self, Frames};
 use rig_diligent::{lightfile, npy, png};
 
 use crate::calib::{
-    self, Geometry, IntensityOptions, LightFormat, LightOptions, MaskOptions, Normalise, Target,
+    self, Geometry, IntensityOptions, LightFormat, LightOptions, MaskOptions, Normalise, Statistic,
+    Target,
 };
 
 /// The `calibrate` subcommands.
@@ -97,12 +98,25 @@ pub struct IntensitiesArgs {
     /// Write each LED's flat field (float32 H x W x 3 `.npy`, named after its frame) here.
     #[arg(long)]
     pub flat_field: Option<PathBuf>,
-    /// Degree of the polynomial that smooths the flat fields.
+    /// Degree of the polynomial fitted to the target (centre value, flat fields).
     #[arg(long, default_value_t = 4)]
     pub degree: usize,
+    /// The intensity is the fit's value at the image centre (near LEDs: where objects sit)
+    /// or the median over the target.
+    #[arg(long, value_enum, default_value = "centre")]
+    pub statistic: StatisticArg,
     /// Mask of the target, instead of the folder's mask.png.
     #[arg(long)]
     pub mask: Option<PathBuf>,
+}
+
+/// Statistics on the command line.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum StatisticArg {
+    /// A smooth fit's value at the image centre (a sphere's centre).
+    Centre,
+    /// The median over the target.
+    Median,
 }
 
 /// Targets on the command line.
@@ -253,6 +267,11 @@ fn intensities(a: IntensitiesArgs) -> anyhow::Result<()> {
         } else {
             Normalise::Mean
         },
+        statistic: match a.statistic {
+            StatisticArg::Centre => Statistic::Centre,
+            StatisticArg::Median => Statistic::Median,
+        },
+        degree: a.degree,
         ..IntensityOptions::default()
     };
     opts.mask = match &a.mask {
@@ -261,9 +280,13 @@ fn intensities(a: IntensitiesArgs) -> anyhow::Result<()> {
     };
     let cal = calib::calibrate_intensities(&frames.frames, frames.dark.as_ref(), &lights, &opts)?;
     println!(
-        "target: {} pixels ({:?})",
+        "target: {} pixels ({:?}){}",
         cal.region.iter().filter(|&&b| b).count(),
-        cal.source
+        cal.source,
+        cal.reference.map_or_else(
+            || ", median over it".to_string(),
+            |r| format!(", read at ({:.1}, {:.1})", r[0], r[1])
+        )
     );
     for (k, (e, s)) in cal.intensities.iter().zip(&cal.spread).enumerate() {
         println!(
@@ -286,15 +309,7 @@ fn intensities(a: IntensitiesArgs) -> anyhow::Result<()> {
         a.out.display()
     );
     if let Some(dir) = &a.flat_field {
-        let maps = calib::flat_fields(
-            &frames.frames,
-            frames.dark.as_ref(),
-            &lights,
-            &cal,
-            a.degree,
-            opts.min_shading,
-            opts.saturation,
-        )?;
+        let maps = calib::flat_fields(&frames.frames, frames.dark.as_ref(), &lights, &cal, &opts)?;
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         for (name, m) in frames.names.iter().zip(&maps) {
             let stem = Path::new(name)
