@@ -1,0 +1,11 @@
+"""MT-PS-CNN: training on rig-sim data, export to ONNX, evaluation.
+
+# Layout
+- `net`: the network (`Config`, `MTPSCNN`, `count_parameters`).
+- `preprocess`: the contract's preprocessing `rms-v1` and canonical order `azimuth-v1`.
+- `export`: ONNX export (opset 17, dynamic B, Q, H, W) and the model card.
+- `data`: rig-sim dataset shards (`rig-sim-dataset/1`), sampling and augmentation.
+- `train`: the training loop and its profiles (`python3 -m mtpscnn.train`).
+- `png`, `diligent`: reading DiLiGenT folders (16-bit PNG) with numpy alone.
+- `evaluate`: DiLiGenT evaluation through ONNX Runtime beside least squares.
+"""

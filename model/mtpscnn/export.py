@@ -1,0 +1,146 @@
+"""ONNX export (contract `mtpscnn-onnx/1`, opset 17, dynamic B, Q, H, W) and the model card.
+
+Command line::
+
+    python3 -m mtpscnn.export --checkpoint runs/cpu/best.pt --out weights/mtpscnn.onnx
+    python3 -m mtpscnn.export --random --profile untrained --out weights/mtpscnn.onnx
+
+The card (``<name>.json`` beside ``<name>.onnx``) is built from the checkpoint's
+configuration, training record and validation figures; ``--eval-json`` adds evaluation
+figures (see `mtpscnn.evaluate`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import warnings
+from pathlib import Path
+
+import torch
+
+from .net import MTPSCNN, Config, count_parameters
+from .preprocess import ORDER, PREPROCESS
+
+CONTRACT = "mtpscnn-onnx/1"
+OPSET = 17
+INPUTS = ("images", "lights", "mask")
+OUTPUTS = ("normals",)
+DYNAMIC_AXES = {
+    "images": {0: "B", 1: "Q", 3: "H", 4: "W"},
+    "lights": {0: "B", 1: "Q"},
+    "mask": {0: "B", 2: "H", 3: "W"},
+    "normals": {0: "B", 2: "H", 3: "W"},
+}
+
+
+def example_inputs(b: int = 1, q: int = 8, h: int = 16, w: int = 16, seed: int = 0):
+    """Random contract-shaped inputs ``(images, lights, mask)``."""
+    g = torch.Generator().manual_seed(seed)
+    images = torch.rand(b, q, 3, h, w, generator=g)
+    lights = torch.randn(b, q, 3, generator=g)
+    lights[..., 2] = lights[..., 2].abs() + 0.2
+    lights = lights / lights.norm(dim=-1, keepdim=True)
+    mask = (torch.rand(b, 1, h, w, generator=g) > 0.2).float()
+    return images * mask.unsqueeze(1), lights, mask
+
+
+def export_onnx(model: MTPSCNN, path: str | Path) -> Path:
+    """Write `model` (in eval mode) to `path` as an opset-17 ONNX graph."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    was_training = model.training
+    model.eval()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        torch.onnx.export(
+            model,
+            example_inputs(),
+            str(path),
+            dynamo=False,  # the TorchScript exporter: no onnxscript needed, plain ops
+            opset_version=OPSET,
+            input_names=list(INPUTS),
+            output_names=list(OUTPUTS),
+            dynamic_axes=DYNAMIC_AXES,
+            do_constant_folding=True,
+        )
+    model.train(was_training)
+    return path
+
+
+def sha256(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def make_card(
+    model: MTPSCNN,
+    onnx_path: str | Path,
+    profile: str,
+    training: dict | None = None,
+    validation: dict | None = None,
+    evaluation: dict | None = None,
+) -> dict:
+    """The model card of CONTRACT.md for an exported `model`."""
+    cfg: Config = model.config
+    card = {
+        "contract": CONTRACT,
+        "preprocess": PREPROCESS,
+        "order": ORDER,
+        "receptive_radius": cfg.receptive_radius,
+        "config": cfg.card(),
+        "parameters": count_parameters(model),
+        "profile": profile,
+        "training": training or {"data": "none", "samples": 0, "steps": 0, "batch": 0, "images": "", "wall_s": 0},
+        "validation": validation or {"mean_angular_error_deg": None, "set": "none"},
+    }
+    if evaluation:
+        card["evaluation"] = evaluation
+    card["onnx_sha256"] = sha256(onnx_path)
+    return card
+
+
+def write_card(card: dict, onnx_path: str | Path) -> Path:
+    """Write `card` as ``<name>.json`` beside `onnx_path`."""
+    p = Path(onnx_path).with_suffix(".json")
+    p.write_text(json.dumps(card, indent=2) + "\n")
+    return p
+
+
+def load_checkpoint(path: str | Path) -> tuple[MTPSCNN, dict]:
+    """A model and the checkpoint's record (written by `mtpscnn.train`)."""
+    ck = torch.load(path, map_location="cpu", weights_only=False)
+    model = MTPSCNN(Config.from_card(ck["config"]))
+    model.load_state_dict(ck["model"])
+    return model.eval(), ck
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(prog="python3 -m mtpscnn.export", description=__doc__.split("\n")[0])
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--checkpoint", help="a checkpoint written by mtpscnn.train")
+    src.add_argument("--random", action="store_true", help="random weights (for wiring tests)")
+    ap.add_argument("--width", type=int, default=32, help="with --random")
+    ap.add_argument("--profile", default=None, help="card's profile (default: the checkpoint's)")
+    ap.add_argument("--eval-json", help="evaluation figures to put in the card")
+    ap.add_argument("--out", required=True, help="ONNX path; the card goes beside it")
+    a = ap.parse_args(argv)
+    if a.random:
+        torch.manual_seed(0)
+        model, training, validation, profile = MTPSCNN(Config(width=a.width)).eval(), None, None, "untrained"
+    else:
+        model, ck = load_checkpoint(a.checkpoint)
+        training, validation, profile = ck.get("training"), ck.get("validation"), ck.get("profile")
+    evaluation = json.loads(Path(a.eval_json).read_text()) if a.eval_json else None
+    onnx_path = export_onnx(model, a.out)
+    card = make_card(model, onnx_path, a.profile or profile, training, validation, evaluation)
+    print(write_card(card, onnx_path))
+    print(json.dumps(card, indent=2))
+
+
+if __name__ == "__main__":
+    main()
