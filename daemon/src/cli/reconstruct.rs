@@ -1,10 +1,135 @@
-//! `rigd reconstruct`. (being built)
+//! `rigd reconstruct DIR`: normals from a DiLiGenT-layout folder.
+//!
+//! # Output
+//! `normal.npy` (float32 H x W x 3, x right, y up, z toward the camera, zero outside the mask)
+//! and `normal.png` (RGB = (n + 1) / 2) in `--out` (default: DIR itself). When `--out` is
+//! another folder, `mask.png` is copied there too so that `rigd eval` finds it. When DIR has
+//! `Normal_gt.npy`, the mean angular error is printed.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use rig_diligent::folder::{names, read_ground_truth};
+use rig_diligent::{ErrorStats, NormalMap, npy, png};
+
+use crate::solve::{self, CnnOptions, LightSelection, SolverKind};
 
 /// Arguments of `rigd reconstruct`.
-#[derive(Debug, clap::Args)]
-pub struct Args {}
+#[derive(Debug, Clone, clap::Args)]
+pub struct Args {
+    /// A DiLiGenT-layout folder: filenames.txt, light_directions.txt,
+    /// light_intensities.txt, mask.png, 16-bit PNG frames (dark.png optional).
+    pub dir: PathBuf,
+    /// Solver: cnn (MT-PS-CNN, the default), ls (least squares) or robust.
+    #[arg(long, default_value_t = SolverKind::Cnn)]
+    pub solver: SolverKind,
+    /// Lights to use: all, a count N (N spread evenly over the directions), or a 1-based
+    /// list like 1,5,9-12.
+    #[arg(long, default_value_t = LightSelection::All)]
+    pub lights: LightSelection,
+    /// ONNX model (its card `.json` beside it) instead of the one built in.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Output folder (created if missing); default: DIR.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Threads for the network; default: every core.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Tile side in pixels for the network; default: from the memory the images need.
+    #[arg(long)]
+    pub tile: Option<usize>,
+}
+
+/// What `rigd reconstruct` did.
+#[derive(Debug, Clone)]
+pub struct Report {
+    /// The solver that ran (`cnn`, `ls`, `robust`; `ls` also when `cnn` fell back).
+    pub solver: String,
+    /// Lights used.
+    pub lights: usize,
+    /// Seconds spent solving (not reading or writing).
+    pub solve_s: f64,
+    /// The normal map written.
+    pub normal_npy: PathBuf,
+    /// Its PNG view.
+    pub normal_png: PathBuf,
+    /// Error against `Normal_gt.npy` when DIR has one.
+    pub error: Option<ErrorStats>,
+}
 
 /// Runs `rigd reconstruct`.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("rigd reconstruct is not built yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let r = reconstruct(&args)?;
+    println!(
+        "{}: {} lights, {:.2} s -> {}",
+        r.solver,
+        r.lights,
+        r.solve_s,
+        r.normal_npy.display()
+    );
+    if let Some(e) = r.error {
+        println!(
+            "against {}: mean {:.2} deg, median {:.2} deg",
+            names::NORMAL_GT,
+            e.mean_deg,
+            e.median_deg
+        );
+    }
+    Ok(())
+}
+
+/// Reads, solves and writes; the library half of [`run`].
+pub fn reconstruct(args: &Args) -> anyhow::Result<Report> {
+    let stack = rig_diligent::read_folder(&args.dir)
+        .with_context(|| format!("reading {}", args.dir.display()))?;
+    let stack = args.lights.apply(&stack)?;
+    let mut options = CnnOptions::default();
+    if let Some(t) = args.threads {
+        options.threads = t;
+    }
+    options.tile = args.tile;
+    let solver = solve::build(args.solver, args.model.as_deref(), &options)?;
+    let started = Instant::now();
+    let normals = solver.solve(&stack)?;
+    let solve_s = started.elapsed().as_secs_f64();
+
+    let out = args.out.clone().unwrap_or_else(|| args.dir.clone());
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let (normal_npy, normal_png) = write_outputs(&out, &normals, &stack.mask)?;
+    if !same_folder(&out, &args.dir) {
+        png::write_mask(&out.join(names::MASK), &stack.mask)?;
+    }
+    let error = read_ground_truth(&args.dir)?
+        .map(|gt| ErrorStats::compare(&normals, &gt, &stack.mask))
+        .transpose()?;
+    Ok(Report {
+        solver: solver.name().to_string(),
+        lights: stack.len(),
+        solve_s,
+        normal_npy,
+        normal_png,
+        error,
+    })
+}
+
+/// Writes `normal.npy` and `normal.png` into `out`.
+pub fn write_outputs(
+    out: &Path,
+    normals: &NormalMap,
+    mask: &ndarray::Array2<bool>,
+) -> anyhow::Result<(PathBuf, PathBuf)> {
+    let npy_path = out.join("normal.npy");
+    let png_path = out.join("normal.png");
+    npy::write_normals(&npy_path, normals)?;
+    png::write_normal_png(&png_path, normals, mask)?;
+    Ok((npy_path, png_path))
+}
+
+fn same_folder(a: &Path, b: &Path) -> bool {
+    match (a.canonicalize(), b.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => a == b,
+    }
 }

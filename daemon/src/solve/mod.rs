@@ -1,1 +1,136 @@
-//! (being built)
+//! Surface normals from a photometric-stereo stack: MT-PS-CNN through tract-onnx (the
+//! default), Woodham's least squares and a robust least squares, behind one [`Solver`] trait.
+//!
+//! ```no_run
+//! use rigd::solve::{self, LightSelection, SolverKind};
+//! let stack = rig_diligent::read_folder("capture".as_ref())?;
+//! let solver = solve::build(SolverKind::Cnn, None, &Default::default())?;
+//! let normals = solve::reconstruct(solver.as_ref(), &stack, &LightSelection::Spread(16))?;
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! Every solver takes the stack's frames in any order, subtracts the dark frame when there is
+//! one, divides by the light intensities, crops to the mask and returns an H x W x 3 map of
+//! unit normals (x right, y up, z toward the camera), zero outside the mask.
+//!
+//! # Layout
+//! - [`error`]: the error type, [`SolveError`].
+//! - [`lights`]: [`LightSelection`] (`--lights all|16|LIST`), farthest-point spreading.
+//! - [`preprocess`]: canonical order `azimuth-v1`, cropping, `rms-v1`.
+//! - [`classical`]: least squares and robust least squares.
+//! - [`cnn`]: the network: model card, contract check, plan cache, tiling.
+
+pub mod classical;
+pub mod cnn;
+pub mod error;
+pub mod lights;
+pub mod preprocess;
+
+use std::fmt;
+use std::path::Path;
+use std::str::FromStr;
+use std::sync::Arc;
+
+use rig_diligent::{NormalMap, Stack};
+
+pub use self::classical::Classical;
+pub use self::cnn::{Cnn, CnnOptions};
+pub use self::error::{Result, SolveError};
+pub use self::lights::LightSelection;
+
+/// A photometric-stereo solver. Shared between threads (an HTTP layer holds
+/// `Arc<dyn Solver>`); `solve` takes `&self`.
+pub trait Solver: Send + Sync {
+    /// The solver's name as `--solver` spells it: `cnn`, `ls` or `robust`.
+    fn name(&self) -> &str;
+
+    /// Unit normals of `stack` (H x W x 3, zero outside the mask). Frames may come in any
+    /// order; lights must be unit vectors (as [`Stack::validate`] leaves them).
+    fn solve(&self, stack: &Stack) -> Result<NormalMap>;
+}
+
+/// The solvers `--solver` names.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum SolverKind {
+    /// MT-PS-CNN (the default).
+    #[default]
+    Cnn,
+    /// Woodham's least squares.
+    Ls,
+    /// Least squares without shadowed and specular observations.
+    Robust,
+}
+
+impl FromStr for SolverKind {
+    type Err = SolveError;
+
+    fn from_str(s: &str) -> Result<Self> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "cnn" => Ok(SolverKind::Cnn),
+            "ls" => Ok(SolverKind::Ls),
+            "robust" => Ok(SolverKind::Robust),
+            _ => Err(SolveError::UnknownSolver(s.to_string())),
+        }
+    }
+}
+
+impl fmt::Display for SolverKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            SolverKind::Cnn => "cnn",
+            SolverKind::Ls => "ls",
+            SolverKind::Robust => "robust",
+        })
+    }
+}
+
+/// Builds a solver. For [`SolverKind::Cnn`], `model` is an `.onnx` file with its card
+/// beside it; without one the model embedded in the binary is used, and when the binary
+/// has none the solver falls back to least squares with a warning. A model that fails its
+/// checks is an error, never a silent fallback.
+pub fn build(
+    kind: SolverKind,
+    model: Option<&Path>,
+    options: &CnnOptions,
+) -> Result<Arc<dyn Solver>> {
+    if kind != SolverKind::Cnn && model.is_some() {
+        tracing::warn!("--model is only used by the cnn solver; {kind} ignores it");
+    }
+    Ok(match kind {
+        SolverKind::Ls => Arc::new(Classical::least_squares()),
+        SolverKind::Robust => Arc::new(Classical::robust()),
+        SolverKind::Cnn => {
+            let cnn = match model {
+                Some(path) => Some(Cnn::load(path, options.clone())?),
+                None => Cnn::embedded(options.clone()).transpose()?,
+            };
+            match cnn {
+                Some(cnn) => {
+                    if cnn.card().is_untrained() {
+                        tracing::warn!(
+                            model = %cnn.source().display(),
+                            "the model card says these weights are untrained"
+                        );
+                    }
+                    Arc::new(cnn)
+                }
+                None => {
+                    tracing::warn!(
+                        "this build has no embedded model and none was given: \
+                         falling back to least squares"
+                    );
+                    Arc::new(Classical::least_squares())
+                }
+            }
+        }
+    })
+}
+
+/// Solves `stack` with the lights `lights` picks out of it.
+pub fn reconstruct(
+    solver: &dyn Solver,
+    stack: &Stack,
+    lights: &LightSelection,
+) -> Result<NormalMap> {
+    solver.solve(&lights.apply(stack)?)
+}

@@ -1,0 +1,360 @@
+//! Classical photometric stereo: Woodham's least-squares Lambertian fit and a robust
+//! variant that discards shadowed and specular observations per pixel.
+//!
+//! Both work on the prepared stack (dark frame subtracted, divided by the light
+//! intensities, see [`Prepared`]) and fit, per object pixel, the scaled normal `b = rho n`
+//! of the Lambertian model `I_k = l_k . b`. The fit runs on grey values, MATLAB's
+//! `rgb2gray` weights (0.2989 R + 0.5870 G + 0.1140 B) of the intensity-divided frames, as
+//! DiLiGenT's baseline does (on the ball this gives 4.17 degrees where the plain channel
+//! mean gives 4.29: the weak blue channel is the noisiest after division). Least squares is
+//! linear, so the grey fit is the weighted sum of the per-channel fits `b_c`, and
+//! [`Classical::solve_with_albedo`] adds the RGB albedo `|b_c|` from per-channel fits on the
+//! same observations.
+
+use ndarray::Array3;
+use rayon::prelude::*;
+use rig_diligent::{NormalMap, Stack};
+
+use super::Solver;
+use super::error::Result;
+use super::preprocess::Prepared;
+
+/// The normal written where a pixel's observations determine none (all dark): facing the
+/// camera, the least surprising guess for a visible surface.
+const FALLBACK_NORMAL: [f32; 3] = [0.0, 0.0, 1.0];
+
+/// Channel weights of the grey value the normal is fitted on (MATLAB's `rgb2gray`).
+const GREY: [f64; 3] = [0.2989, 0.5870, 0.1140];
+
+/// Which observations the robust fit drops (fractions of each pixel's observations, by rank)
+/// and how often it refits.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RobustOptions {
+    /// The darkest fraction of observations dropped before the first fit (shadows).
+    pub dark_fraction: f32,
+    /// The brightest fraction dropped before the first fit (specular highlights).
+    pub bright_fraction: f32,
+    /// Refits after the first; each keeps observations lit according to the last fit
+    /// (`l . n > 0`) whose residual is within `residual_k` robust deviations.
+    pub refits: usize,
+    /// Residual bound of a refit, in multiples of the median absolute residual.
+    pub residual_k: f32,
+}
+
+impl Default for RobustOptions {
+    fn default() -> Self {
+        RobustOptions {
+            dark_fraction: 0.25,
+            bright_fraction: 0.10,
+            refits: 2,
+            residual_k: 3.0,
+        }
+    }
+}
+
+/// Which classical method.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Method {
+    /// Woodham's least squares over all observations.
+    LeastSquares,
+    /// Least squares over the observations left after dropping shadows and highlights.
+    Robust(RobustOptions),
+}
+
+/// A classical solver; [`Solver`] for `ls` and `robust`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Classical {
+    /// The method.
+    pub method: Method,
+}
+
+impl Classical {
+    /// Woodham's least squares.
+    pub fn least_squares() -> Self {
+        Classical {
+            method: Method::LeastSquares,
+        }
+    }
+
+    /// The robust variant with default options.
+    pub fn robust() -> Self {
+        Classical {
+            method: Method::Robust(RobustOptions::default()),
+        }
+    }
+
+    /// Normals and RGB albedo (both H x W x 3, zero outside the mask). The albedo is in the
+    /// units of the frames divided by the light intensities.
+    pub fn solve_with_albedo(&self, stack: &Stack) -> Result<(NormalMap, Array3<f32>)> {
+        let p = Prepared::new(stack, 0, 1)?;
+        let (h, w) = p.mask.dim();
+        let q = p.len();
+        let lights: Vec<[f64; 3]> = p.lights.iter().map(|l| l.map(f64::from)).collect();
+        let method = self.method;
+        // One row per task; each pixel gives its normal and albedo.
+        let rows: Vec<Vec<[f32; 6]>> = (0..h)
+            .into_par_iter()
+            .map(|y| {
+                let mut obs = vec![[0.0f64; 3]; q];
+                let mut keep = vec![true; q];
+                let mut row = vec![[0.0f32; 6]; w];
+                for (x, out) in row.iter_mut().enumerate() {
+                    if !p.mask[[y, x]] {
+                        continue;
+                    }
+                    for (k, o) in obs.iter_mut().enumerate() {
+                        *o = [0, 1, 2].map(|c| f64::from(p.images[[k, c, y, x]]));
+                    }
+                    let grey: Vec<f64> = obs
+                        .iter()
+                        .map(|o| GREY[0] * o[0] + GREY[1] * o[1] + GREY[2] * o[2])
+                        .collect();
+                    keep.iter_mut().for_each(|k| *k = true);
+                    if let Method::Robust(opt) = method {
+                        select_robust(&lights, &grey, &mut keep, &opt);
+                    }
+                    let fallback = FALLBACK_NORMAL.map(f64::from);
+                    let n = fit(&lights, &grey, &keep)
+                        .and_then(normalise)
+                        .unwrap_or(fallback);
+                    for c in 0..3 {
+                        out[c] = n[c] as f32;
+                        let ch: Vec<f64> = obs.iter().map(|o| o[c]).collect();
+                        out[3 + c] = fit(&lights, &ch, &keep).map_or(0.0, |b| norm(b) as f32);
+                    }
+                }
+                row
+            })
+            .collect();
+        let normals = Array3::from_shape_fn((h, w, 3), |(y, x, c)| rows[y][x][c]);
+        let albedo = Array3::from_shape_fn((h, w, 3), |(y, x, c)| rows[y][x][3 + c]);
+        Ok((p.uncrop(&normals), p.uncrop(&albedo)))
+    }
+}
+
+impl Solver for Classical {
+    fn name(&self) -> &str {
+        match self.method {
+            Method::LeastSquares => "ls",
+            Method::Robust(_) => "robust",
+        }
+    }
+
+    fn solve(&self, stack: &Stack) -> Result<NormalMap> {
+        Ok(self.solve_with_albedo(stack)?.0)
+    }
+}
+
+fn norm(b: [f64; 3]) -> f64 {
+    (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt()
+}
+
+fn normalise(b: [f64; 3]) -> Option<[f64; 3]> {
+    let n = norm(b);
+    (n > 1e-12 && n.is_finite()).then(|| b.map(|v| v / n))
+}
+
+/// Least-squares `b` with `l_k . b = v_k` over the kept observations, through the 3 x 3
+/// normal equations; `None` when the kept lights do not span three dimensions.
+fn fit(lights: &[[f64; 3]], v: &[f64], keep: &[bool]) -> Option<[f64; 3]> {
+    let mut a = [[0.0f64; 3]; 3];
+    let mut r = [0.0f64; 3];
+    for ((l, &val), _) in lights.iter().zip(v).zip(keep).filter(|(_, k)| **k) {
+        for i in 0..3 {
+            r[i] += l[i] * val;
+            for j in 0..3 {
+                a[i][j] += l[i] * l[j];
+            }
+        }
+    }
+    solve3(a, r)
+}
+
+/// Solves the symmetric 3 x 3 system `a x = r` by Cramer's rule, refusing near-singular `a`.
+fn solve3(a: [[f64; 3]; 3], r: [f64; 3]) -> Option<[f64; 3]> {
+    let det = |m: &[[f64; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let d = det(&a);
+    let scale = a[0][0] + a[1][1] + a[2][2];
+    // Written so that a NaN determinant is refused too.
+    if d.abs().is_nan() || d.abs() <= 1e-9 * scale.powi(3) {
+        return None;
+    }
+    let mut x = [0.0; 3];
+    for (col, xc) in x.iter_mut().enumerate() {
+        let mut m = a;
+        for row in 0..3 {
+            m[row][col] = r[row];
+        }
+        *xc = det(&m) / d;
+    }
+    Some(x)
+}
+
+/// Marks in `keep` the observations the robust fit uses: first by rank (dropping the darkest
+/// and brightest fractions), then refits that keep what the last fit calls lit and within
+/// the residual bound. A step that would leave fewer than four observations is not taken.
+fn select_robust(lights: &[[f64; 3]], v: &[f64], keep: &mut [bool], opt: &RobustOptions) {
+    let q = v.len();
+    let drop_dark = (opt.dark_fraction.clamp(0.0, 1.0) * q as f32).floor() as usize;
+    let drop_bright = (opt.bright_fraction.clamp(0.0, 1.0) * q as f32).floor() as usize;
+    if q < drop_dark + drop_bright + 4 {
+        return;
+    }
+    let mut rank: Vec<usize> = (0..q).collect();
+    rank.sort_by(|&a, &b| v[a].total_cmp(&v[b]).then(a.cmp(&b)));
+    for &i in rank[..drop_dark].iter().chain(&rank[q - drop_bright..]) {
+        keep[i] = false;
+    }
+    let mut trial = vec![false; q];
+    for _ in 0..opt.refits {
+        let Some(b) = fit(lights, v, keep) else {
+            return;
+        };
+        let shade: Vec<f64> = lights
+            .iter()
+            .map(|l| l[0] * b[0] + l[1] * b[1] + l[2] * b[2])
+            .collect();
+        let mut res: Vec<f64> = (0..q)
+            .filter(|&k| keep[k])
+            .map(|k| (v[k] - shade[k]).abs())
+            .collect();
+        res.sort_by(f64::total_cmp);
+        let mad = res[res.len() / 2].max(1e-12 * norm(b));
+        let bound = f64::from(opt.residual_k) * mad;
+        for k in 0..q {
+            trial[k] = shade[k] > 0.0 && (v[k] - shade[k]).abs() <= bound;
+        }
+        if trial.iter().filter(|t| **t).count() < 4 {
+            return;
+        }
+        if trial == keep {
+            return;
+        }
+        keep.copy_from_slice(&trial);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ndarray::Array2;
+
+    /// A synthetic Lambertian sphere cap with a highlight and attached shadows.
+    fn sphere(q: usize, specular: bool) -> (Stack, NormalMap) {
+        let (h, w) = (21, 21);
+        let mut normals = Array3::<f32>::zeros((h, w, 3));
+        let mut mask = Array2::from_elem((h, w), false);
+        for y in 0..h {
+            for x in 0..w {
+                let (nx, ny) = ((x as f32 - 10.0) / 10.5, (10.0 - y as f32) / 10.5);
+                let r2 = nx * nx + ny * ny;
+                if r2 < 0.9 {
+                    mask[[y, x]] = true;
+                    normals[[y, x, 0]] = nx;
+                    normals[[y, x, 1]] = ny;
+                    normals[[y, x, 2]] = (1.0 - r2).sqrt();
+                }
+            }
+        }
+        let lights: Vec<[f32; 3]> = (0..q)
+            .map(|k| {
+                let a = k as f32 * 2.4;
+                let el = (0.3 + 0.6 * (k as f32 / q as f32)).asin();
+                let (s, c) = el.sin_cos();
+                [c * a.cos(), c * a.sin(), s]
+            })
+            .collect();
+        let e = [1.0, 0.8, 1.3];
+        let frames = lights
+            .iter()
+            .map(|l| {
+                Array3::from_shape_fn((h, w, 3), |(y, x, c)| {
+                    let n = [normals[[y, x, 0]], normals[[y, x, 1]], normals[[y, x, 2]]];
+                    let d = (n[0] * l[0] + n[1] * l[1] + n[2] * l[2]).max(0.0);
+                    // Half vector with the view (0, 0, 1).
+                    let hv = [l[0], l[1], l[2] + 1.0];
+                    let hn = (hv[0] * hv[0] + hv[1] * hv[1] + hv[2] * hv[2]).sqrt();
+                    let nh = (n[0] * hv[0] + n[1] * hv[1] + n[2] * hv[2]) / hn;
+                    let spec = if specular && d > 0.0 {
+                        2.0 * nh.powi(200)
+                    } else {
+                        0.0
+                    };
+                    0.01 + 0.5 * e[c] * (d + spec) * (0.6 + 0.1 * c as f32)
+                })
+            })
+            .collect();
+        let stack = Stack {
+            names: (0..q).map(|k| format!("{:03}.png", k + 1)).collect(),
+            frames,
+            lights,
+            intensities: vec![e; q],
+            mask,
+            dark: Some(Array3::from_elem((h, w, 3), 0.01)),
+        };
+        (stack, normals)
+    }
+
+    fn mean_error(stack: &Stack, pred: &NormalMap, gt: &NormalMap) -> f64 {
+        rig_diligent::ErrorStats::compare(pred, gt, &stack.mask)
+            .unwrap()
+            .mean_deg
+    }
+
+    #[test]
+    fn least_squares_is_exact_on_lit_lambertian_pixels() {
+        let (mut stack, gt) = sphere(12, false);
+        // Only pixels every light reaches are exact for plain least squares.
+        for ((y, x), m) in stack.mask.indexed_iter_mut() {
+            let n = [gt[[y, x, 0]], gt[[y, x, 1]], gt[[y, x, 2]]];
+            *m &= stack
+                .lights
+                .iter()
+                .all(|l| n[0] * l[0] + n[1] * l[1] + n[2] * l[2] > 0.0);
+        }
+        let (n, albedo) = Classical::least_squares()
+            .solve_with_albedo(&stack)
+            .unwrap();
+        assert!(mean_error(&stack, &n, &gt) < 1e-3);
+        // Albedo per channel after dividing by the intensities: 0.5 * (0.6 + 0.1 c).
+        let (y, x) = (10, 10);
+        for c in 0..3 {
+            let want = 0.5 * (0.6 + 0.1 * c as f32);
+            assert!(
+                (albedo[[y, x, c]] - want).abs() < 1e-4,
+                "{c}: {}",
+                albedo[[y, x, c]]
+            );
+        }
+        // Zero outside the mask.
+        assert!(n[[0, 0, 2]] == 0.0 && albedo[[0, 0, 0]] == 0.0);
+    }
+
+    #[test]
+    fn robust_beats_least_squares_with_shadows_and_highlights() {
+        let (stack, gt) = sphere(40, true);
+        let ls = mean_error(
+            &stack,
+            &Classical::least_squares().solve(&stack).unwrap(),
+            &gt,
+        );
+        let rb = mean_error(&stack, &Classical::robust().solve(&stack).unwrap(), &gt);
+        assert!(ls > 2.0, "the scene should trouble least squares: {ls}");
+        assert!(rb < 0.5 * ls, "robust {rb} vs least squares {ls}");
+    }
+
+    #[test]
+    fn singular_lights_give_the_fallback_normal() {
+        let (mut stack, _) = sphere(3, false);
+        stack.lights = vec![[0.0, 0.0, 1.0]; 3];
+        let n = Classical::least_squares().solve(&stack).unwrap();
+        assert_eq!(
+            [n[[10, 10, 0]], n[[10, 10, 1]], n[[10, 10, 2]]],
+            FALLBACK_NORMAL
+        );
+    }
+}

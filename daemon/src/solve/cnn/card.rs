@@ -1,0 +1,197 @@
+//! The model card (`<name>.json` next to `<name>.onnx`) and its checks against what this
+//! daemon implements.
+
+use std::path::Path;
+
+use serde::Deserialize;
+use sha2::{Digest, Sha256};
+
+use crate::solve::error::{Result, SolveError};
+use crate::solve::preprocess::{ORDER, PREPROCESS};
+
+/// The graph contract this daemon runs (`model/CONTRACT.md`).
+pub const CONTRACT: &str = "mtpscnn-onnx/1";
+
+/// The network's configuration as the card gives it.
+#[derive(Clone, Debug, Default, Deserialize, PartialEq)]
+pub struct Config {
+    /// Feature channels.
+    #[serde(default)]
+    pub width: Option<usize>,
+    /// Inter-frame kernel length M.
+    #[serde(default)]
+    pub m: Option<usize>,
+    /// Intra-frame kernel size N.
+    #[serde(default)]
+    pub n: Option<usize>,
+    /// Inter-frame blocks K.
+    #[serde(default)]
+    pub k: Option<usize>,
+    /// Intra-frame blocks L.
+    #[serde(default)]
+    pub l: Option<usize>,
+    /// Whether the masked lighting map is fed.
+    #[serde(default)]
+    pub mask: Option<bool>,
+    /// Stage order (`T-IRFE-IAFE`, ...).
+    #[serde(default)]
+    pub stage_order: Option<String>,
+}
+
+/// A model card. Fields the daemon does not use stay as JSON for display.
+#[derive(Clone, Debug, Deserialize)]
+pub struct ModelCard {
+    /// Graph contract, `mtpscnn-onnx/1`.
+    pub contract: String,
+    /// Preprocessing, `rms-v1`.
+    pub preprocess: String,
+    /// Canonical image order, `azimuth-v1`.
+    pub order: String,
+    /// Spatial receptive radius in pixels: the halo tiles need.
+    pub receptive_radius: usize,
+    /// The network's configuration.
+    #[serde(default)]
+    pub config: Config,
+    /// Number of parameters.
+    #[serde(default)]
+    pub parameters: Option<u64>,
+    /// Which training profile made the weights (`cpu`, `paper`, or a placeholder's name).
+    #[serde(default)]
+    pub profile: Option<String>,
+    /// Training run summary.
+    #[serde(default)]
+    pub training: serde_json::Value,
+    /// Validation summary.
+    #[serde(default)]
+    pub validation: serde_json::Value,
+    /// Hex SHA-256 of the ONNX file.
+    pub onnx_sha256: String,
+}
+
+impl ModelCard {
+    /// Parses a card; `path` names it in errors.
+    pub fn parse(json: &[u8], path: &Path) -> Result<ModelCard> {
+        serde_json::from_slice(json).map_err(|e| SolveError::Card {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })
+    }
+
+    /// Checks the card against this daemon and the ONNX bytes it describes: known contract,
+    /// preprocessing and order, a receptive radius no smaller than the configuration implies,
+    /// and the file hash.
+    pub fn check(&self, onnx: &[u8], onnx_path: &Path) -> Result<()> {
+        let refuse = |message: String| SolveError::Contract {
+            path: onnx_path.to_path_buf(),
+            message,
+        };
+        for (what, got, want) in [
+            ("contract", &self.contract, CONTRACT),
+            ("preprocess", &self.preprocess, PREPROCESS),
+            ("order", &self.order, ORDER),
+        ] {
+            if got != want {
+                return Err(refuse(format!(
+                    "the card's {what} is {got:?}; this daemon implements {want:?}"
+                )));
+            }
+        }
+        if let (Some(l), Some(n)) = (self.config.l, self.config.n) {
+            let needed = l * (n / 2);
+            if self.receptive_radius < needed {
+                return Err(refuse(format!(
+                    "receptive_radius {} is less than L x (N // 2) = {needed}",
+                    self.receptive_radius
+                )));
+            }
+        }
+        let hash = sha256_hex(onnx);
+        if !hash.eq_ignore_ascii_case(self.onnx_sha256.trim()) {
+            return Err(refuse(format!(
+                "the file's sha256 is {hash}, the card says {}",
+                self.onnx_sha256
+            )));
+        }
+        Ok(())
+    }
+
+    /// Whether the card says the weights were never trained (a placeholder).
+    pub fn is_untrained(&self) -> bool {
+        let steps = self
+            .training
+            .get("steps")
+            .and_then(serde_json::Value::as_u64);
+        let placeholder = self
+            .profile
+            .as_deref()
+            .is_some_and(|p| p.contains("placeholder") || p.contains("untrained"));
+        placeholder || steps == Some(0)
+    }
+}
+
+/// Lower-case hex SHA-256.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn card(extra: &str) -> Vec<u8> {
+        format!(
+            r#"{{"contract": "mtpscnn-onnx/1", "preprocess": "rms-v1", "order": "azimuth-v1",
+               "receptive_radius": 3, "config": {{"n": 3, "l": 3}},
+               "onnx_sha256": "{}" {extra}}}"#,
+            sha256_hex(b"onnx")
+        )
+        .into_bytes()
+    }
+
+    #[test]
+    fn a_good_card_passes() {
+        let c = ModelCard::parse(&card(""), Path::new("m.json")).unwrap();
+        c.check(b"onnx", Path::new("m.onnx")).unwrap();
+        assert!(!c.is_untrained());
+    }
+
+    #[test]
+    fn mismatches_are_named() {
+        let c = ModelCard::parse(&card(""), Path::new("m.json")).unwrap();
+        let e = c
+            .check(b"other", Path::new("m.onnx"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("sha256") && e.contains("m.onnx"), "{e}");
+
+        let mut c2 = c.clone();
+        c2.order = "azimuth-v2".into();
+        let e = c2
+            .check(b"onnx", Path::new("m.onnx"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("order") && e.contains("azimuth-v2"), "{e}");
+
+        let mut c3 = c.clone();
+        c3.receptive_radius = 2;
+        let e = c3
+            .check(b"onnx", Path::new("m.onnx"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("receptive_radius"), "{e}");
+
+        let e = ModelCard::parse(b"{\"contract\": 1}", Path::new("m.json")).unwrap_err();
+        assert!(e.to_string().contains("m.json"), "{e}");
+    }
+
+    #[test]
+    fn untrained_cards_are_recognised() {
+        let c = ModelCard::parse(&card(r#", "training": {"steps": 0}"#), Path::new("m.json"));
+        assert!(c.unwrap().is_untrained());
+        let c = ModelCard::parse(&card(r#", "profile": "placeholder""#), Path::new("m.json"));
+        assert!(c.unwrap().is_untrained());
+    }
+}

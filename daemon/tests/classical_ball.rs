@@ -1,0 +1,63 @@
+//! The classical solvers on the real DiLiGenT ball, against its ground truth.
+
+use std::path::PathBuf;
+use std::sync::OnceLock;
+
+use rig_diligent::folder::read_ground_truth;
+use rig_diligent::{ErrorStats, NormalMap, Stack};
+use rigd::solve::{self, Classical, LightSelection, Solver};
+
+fn ball_dir() -> PathBuf {
+    PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../shared/data/diligent-ball"
+    ))
+}
+
+fn ball() -> &'static (Stack, NormalMap) {
+    static BALL: OnceLock<(Stack, NormalMap)> = OnceLock::new();
+    BALL.get_or_init(|| {
+        let stack = rig_diligent::read_folder(&ball_dir()).unwrap();
+        let gt = read_ground_truth(&ball_dir()).unwrap().unwrap();
+        (stack, gt)
+    })
+}
+
+fn mean_error(solver: &dyn Solver, lights: &LightSelection) -> f64 {
+    let (stack, gt) = ball();
+    let n = solve::reconstruct(solver, stack, lights).unwrap();
+    let e = ErrorStats::compare(&n, gt, &stack.mask).unwrap();
+    eprintln!("{} with {lights} lights: {e:?}", solver.name());
+    e.mean_deg
+}
+
+#[test]
+fn least_squares_matches_the_published_figure() {
+    // DiLiGenT publishes 4.10 degrees for least squares on the ball with all 96 lights.
+    let e = mean_error(&Classical::least_squares(), &LightSelection::All);
+    assert!(e > 3.9 && e < LS_96_BOUND, "{e}");
+}
+
+#[test]
+fn robust_beats_least_squares_with_96_and_16_lights() {
+    for (lights, ls_bound, robust_bound) in [
+        (LightSelection::All, LS_96_BOUND, ROBUST_96_BOUND),
+        (LightSelection::Spread(16), LS_16_BOUND, ROBUST_16_BOUND),
+    ] {
+        let ls = mean_error(&Classical::least_squares(), &lights);
+        let rb = mean_error(&Classical::robust(), &lights);
+        assert!(ls < ls_bound, "least squares, {lights} lights: {ls}");
+        assert!(rb < robust_bound, "robust, {lights} lights: {rb}");
+        assert!(
+            rb < ls,
+            "{lights} lights: robust {rb} vs least squares {ls}"
+        );
+    }
+}
+
+// Bounds a little above what was measured (4.175, 4.242, 1.988 and 2.065 degrees; see
+// daemon/README.md), so that a regression fails.
+const LS_96_BOUND: f64 = 4.20;
+const LS_16_BOUND: f64 = 4.27;
+const ROBUST_96_BOUND: f64 = 2.02;
+const ROBUST_16_BOUND: f64 = 2.10;

@@ -1,0 +1,137 @@
+//! The shipped network on the real DiLiGenT ball: canonical order, seamless tiling, plan
+//! reuse.
+
+use std::path::PathBuf;
+use std::sync::OnceLock;
+
+use ndarray::{Array3, Axis};
+use rig_diligent::{NormalMap, Stack};
+use rigd::solve::preprocess::{Prepared, rms_normalise};
+use rigd::solve::{Cnn, CnnOptions, LightSelection, Solver};
+
+fn ball_dir() -> PathBuf {
+    PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../shared/data/diligent-ball"
+    ))
+}
+
+/// The ball with 16 spread lights (the network's cost grows with the number of images).
+fn ball16() -> &'static Stack {
+    static BALL: OnceLock<Stack> = OnceLock::new();
+    BALL.get_or_init(|| {
+        let stack = rig_diligent::read_folder(&ball_dir()).unwrap();
+        LightSelection::Spread(16).apply(&stack).unwrap()
+    })
+}
+
+fn cnn(tile: Option<usize>) -> Cnn {
+    let options = CnnOptions {
+        tile,
+        ..CnnOptions::default()
+    };
+    Cnn::embedded(options)
+        .expect("this build embeds model/weights/mtpscnn.onnx")
+        .unwrap()
+}
+
+fn max_diff(a: &NormalMap, b: &NormalMap) -> f32 {
+    a.iter()
+        .zip(b.iter())
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+/// A quarter of the ball with 16 lights, touching the frame's top and left borders.
+fn quarter() -> Stack {
+    let bbox = rigd::solve::preprocess::mask_bbox(&ball16().mask).unwrap();
+    cut(ball16(), (bbox.y0 + bbox.y1) / 2, (bbox.x0 + bbox.x1) / 2)
+}
+
+#[test]
+fn the_solver_applies_the_canonical_order() {
+    let stack = &quarter();
+    let solver = cnn(None);
+    let sorted = solver.solve(stack).unwrap();
+    // The same frames shuffled: the solver sorts them back and gets the same normals.
+    let shuffled: Vec<usize> = (0..stack.len())
+        .map(|i| (i * 7 + 3) % stack.len())
+        .collect();
+    let again = solver.solve(&stack.select(&shuffled)).unwrap();
+    assert!(
+        max_diff(&sorted, &again) < 1e-6,
+        "{}",
+        max_diff(&sorted, &again)
+    );
+
+    // The network itself is order-sensitive, so the test above can fail: fed the frames in
+    // another order without sorting, it answers differently.
+    let mut p = Prepared::new(stack, solver.card().receptive_radius, 16).unwrap();
+    rms_normalise(&mut p.images);
+    let run = |order: &[usize]| {
+        let images = p.images.select(Axis(0), order).insert_axis(Axis(0));
+        let lights = Array3::from_shape_fn((1, order.len(), 3), |(_, k, c)| p.lights[order[k]][c]);
+        let mask = p
+            .mask
+            .mapv(|m| if m { 1.0f32 } else { 0.0 })
+            .insert_axis(Axis(0))
+            .insert_axis(Axis(0));
+        solver.network().run(images, lights, mask).unwrap()
+    };
+    let canonical: Vec<usize> = (0..p.len()).collect();
+    let reversed: Vec<usize> = (0..p.len()).rev().collect();
+    let (a, b) = (run(&canonical), run(&reversed));
+    let on_object = p
+        .mask
+        .indexed_iter()
+        .filter(|(_, m)| **m)
+        .map(|((y, x), _)| {
+            (0..3)
+                .map(|c| (a[[0, c, y, x]] - b[[0, c, y, x]]).abs())
+                .fold(0.0f32, f32::max)
+        });
+    let d = on_object.fold(0.0f32, f32::max);
+    assert!(
+        d > 1e-4,
+        "the network ignores the order ({d}); the order test proves nothing"
+    );
+}
+
+/// The stack from row `y0` and column `x0` on: the object then touches the frame's top and
+/// left borders, where tiles clamp and the network pads.
+fn cut(stack: &Stack, y0: usize, x0: usize) -> Stack {
+    use ndarray::s;
+    let mut out = stack.clone();
+    for f in &mut out.frames {
+        *f = f.slice(s![y0.., x0.., ..]).to_owned();
+    }
+    out.mask = stack.mask.slice(s![y0.., x0..]).to_owned();
+    out
+}
+
+#[test]
+fn tiles_join_without_seams() {
+    let stack = &quarter();
+    let whole = cnn(Some(4096)).solve(stack).unwrap();
+    let tiled_solver = cnn(Some(48));
+    let tiled = tiled_solver.solve(stack).unwrap();
+    let d = max_diff(&whole, &tiled);
+    assert!(d < 1e-4, "tiled differs from whole by {d}");
+    // Unit normals on the object, zero off it.
+    for ((y, x), &m) in stack.mask.indexed_iter() {
+        let v = [0, 1, 2].map(|c| tiled[[y, x, c]]);
+        let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        assert!(
+            if m {
+                (len - 1.0).abs() < 1e-3
+            } else {
+                len == 0.0
+            },
+            "({y}, {x}) {v:?}"
+        );
+    }
+    // Equal tiles: one plan for all of them.
+    assert_eq!(tiled_solver.network().cached_plans(), 1);
+    let _ = tiled_solver.solve(stack).unwrap();
+    assert_eq!(tiled_solver.network().cached_plans(), 1);
+}
