@@ -13,7 +13,8 @@ use super::{morph, raster};
 pub struct HighlightOptions {
     /// Least height of the highlight above the sphere's median level (full scale = 1).
     pub min_contrast: f32,
-    /// Largest highlight (pixels above half its height) as a fraction of the sphere's disk.
+    /// Largest saturated core of a highlight, as a fraction of the sphere's disk; a
+    /// highlight may spread (pixels above half its height) over five times this.
     pub max_blob_fraction: f32,
     /// A second blob reaching this fraction of the highlight's height makes it ambiguous.
     pub second_peak: f32,
@@ -58,17 +59,19 @@ pub enum Rejection {
         /// The height needed.
         needed: f32,
     },
-    /// The brightest spot is a blob too big to be a highlight (overexposed, or a diffuse
-    /// reflection).
+    /// The brightest spot is a blob too big to be a highlight: saturated over too large a
+    /// core (overexposed), or spread too wide (a diffuse or rough reflection).
     Blob {
         /// Its centre.
         at: [f64; 2],
-        /// Its area in pixels.
+        /// Its area above half its height, pixels.
         area: usize,
-        /// The largest area allowed.
+        /// The largest such area allowed.
         max_area: usize,
         /// Saturated pixels in it.
         saturated: usize,
+        /// The most saturated pixels allowed.
+        max_saturated: usize,
     },
     /// Two separate spots of comparable height.
     Ambiguous {
@@ -100,12 +103,24 @@ impl fmt::Display for Rejection {
                 area,
                 max_area,
                 saturated,
-            } => write!(
-                f,
-                "saturated into a blob at ({:.1}, {:.1}): {area} px ({saturated} saturated), \
-                 a highlight is at most {max_area} px; lower the exposure",
-                at[0], at[1]
-            ),
+                max_saturated,
+            } => {
+                if saturated > max_saturated {
+                    write!(
+                        f,
+                        "saturated into a blob at ({:.1}, {:.1}): {saturated} px saturated, a \
+                         highlight's core is at most {max_saturated} px; lower the exposure",
+                        at[0], at[1]
+                    )
+                } else {
+                    write!(
+                        f,
+                        "a blob at ({:.1}, {:.1}) spreads over {area} px, a highlight over at \
+                         most {max_area} px: a diffuse or rough reflection, not a mirror's",
+                        at[0], at[1]
+                    )
+                }
+            }
             Rejection::Ambiguous {
                 first,
                 second,
@@ -193,7 +208,8 @@ pub fn find_highlight(
     let main = labels[[py, px]];
     let area = areas[main as usize];
     let disk = std::f64::consts::PI * c.r * c.r;
-    let max_area = ((f64::from(opts.max_blob_fraction) * disk).round() as usize).max(9);
+    let max_saturated = ((f64::from(opts.max_blob_fraction) * disk).round() as usize).max(9);
+    let max_area = 5 * max_saturated;
     let (mut bx0, mut bx1, mut by0, mut by1) = (usize::MAX, 0, usize::MAX, 0);
     let mut saturated = 0;
     for ((y, x), &l) in labels.indexed_iter() {
@@ -205,12 +221,13 @@ pub fn find_highlight(
             saturated += usize::from(raw[[y, x]] >= opts.saturation);
         }
     }
-    if area > max_area {
+    if saturated > max_saturated || area > max_area {
         return Err(Rejection::Blob {
             at: at(py, px),
             area,
             max_area,
             saturated,
+            max_saturated,
         });
     }
     // Another blob of comparable height?

@@ -292,6 +292,26 @@ impl LightCalibration {
             .collect()
     }
 
+    /// The direction from world point `at` to every placed LED (`None` for a light not
+    /// placed): near lights as seen from where an object sits. `at` is in the world frame of
+    /// [`near`](super::near) (origin: the image centre at the spheres' centre height).
+    pub fn directions_from(&self, at: [f64; 3]) -> Vec<Option<[f32; 3]>> {
+        self.lights
+            .iter()
+            .map(|l| match &l.position {
+                Some(Ok(p)) if l.direction.is_some() => Some(
+                    unit([
+                        p.position[0] - at[0],
+                        p.position[1] - at[1],
+                        p.position[2] - at[2],
+                    ])
+                    .map(|v| v as f32),
+                ),
+                _ => None,
+            })
+            .collect()
+    }
+
     fn check_complete(&self, skip_rejected: bool) -> Result<()> {
         let rejected = self.rejected();
         if rejected.is_empty() || skip_rejected {

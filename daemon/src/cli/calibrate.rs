@@ -68,7 +68,8 @@ pub struct LightsArgs {
     /// centre at the depth of the spheres' centres.
     #[arg(long, value_parser = parse_point)]
     pub directions_at: Option<[f64; 3]>,
-    /// Largest highlight, as a fraction of the sphere's disk area.
+    /// Largest saturated core of a highlight, as a fraction of the sphere's disk (it may
+    /// spread over five times this above half its height).
     #[arg(long, default_value_t = 0.01)]
     pub max_blob: f32,
     /// Least height of a highlight above the sphere (full scale = 1).

@@ -1,0 +1,275 @@
+//! End to end with the simulator: a chrome sphere and a white card rendered by `rig-sim`
+//! under its 16-LED rig (near LEDs a hand's width away) and under 96 distant lights;
+//! directions, intensities and masks checked against the simulator's truth, and a capture
+//! reconstructed with the calibrated lights against one with the true lights.
+
+use rig_diligent::{ErrorStats, Stack};
+use rig_sim::lightset::LightSet;
+use rig_sim::render::{RenderOptions, Sensor};
+use rig_sim::render_cmd::{self, RenderJob, RenderOutput};
+use rig_sim::scenes::SceneFile;
+use rigd::calib::{self, Geometry, IntensityOptions, LightOptions, MaskOptions, Statistic};
+use rigd::solve::{Classical, Solver};
+
+fn render(scene: &str, lights: &str, size: usize, sensor: &str) -> RenderOutput {
+    render_cmd::render(&RenderJob {
+        world: SceneFile::load(scene).unwrap().build().unwrap(),
+        lights: LightSet::load(lights).unwrap(),
+        size,
+        sensor: Sensor::preset(sensor).unwrap(),
+        exposure_s: 0.01,
+        seed: 5,
+        options: RenderOptions::default(),
+    })
+}
+
+fn frames_of(s: &Stack, with_mask: bool) -> rig_diligent::folder::Frames {
+    rig_diligent::folder::Frames {
+        names: s.names.clone(),
+        frames: s.frames.clone(),
+        mask: with_mask.then(|| s.mask.clone()),
+        dark: s.dark.clone(),
+    }
+}
+
+fn angle(a: [f64; 3], b: [f32; 3]) -> f64 {
+    let b = b.map(f64::from);
+    let na = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+    let nb = (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]).sqrt();
+    ((a[0] * b[0] + a[1] * b[1] + a[2] * b[2]) / (na * nb))
+        .clamp(-1.0, 1.0)
+        .acos()
+        .to_degrees()
+}
+
+/// The chrome-sphere scene: a 30 mm ball resting on the table (centre 15 mm up).
+const BALL_DIAMETER: f64 = 30.0;
+const BALL_CENTRE_Z: f64 = 15.0;
+
+/// What a user of the rig knows: the ball's size and the LED ring's height (rig16: 78 mm).
+fn rig16_geometry() -> Geometry {
+    let ring = rig_sim::rig::rig16_config().ring.unwrap();
+    Geometry {
+        sphere_diameter: Some(BALL_DIAMETER),
+        led_plane_height: Some(f64::from(ring.height_mm) - BALL_CENTRE_Z),
+    }
+}
+
+/// A world point (mm, the simulator's frame) in the calibration's frame (origin at the
+/// ball's centre height).
+fn in_calibration_frame(p: [f32; 3]) -> [f64; 3] {
+    [
+        f64::from(p[0]),
+        f64::from(p[1]),
+        f64::from(p[2]) - BALL_CENTRE_Z,
+    ]
+}
+
+fn calibrate_rig16(sensor: &str, with_mask: bool) -> (calib::LightCalibration, RenderOutput) {
+    let out = render("chrome-sphere", "rig16", 256, sensor);
+    let opts = LightOptions {
+        geometry: rig16_geometry(),
+        ..LightOptions::default()
+    };
+    (
+        calib::calibrate_lights(&frames_of(&out.stack, with_mask), &opts).unwrap(),
+        out,
+    )
+}
+
+#[test]
+fn chrome_sphere_under_near_leds_within_half_a_degree() {
+    for (sensor, with_mask) in [("mv12", true), ("mv8", false)] {
+        let (cal, out) = calibrate_rig16(sensor, with_mask);
+        assert!(cal.rejected().is_empty(), "{}", cal.summary());
+        let c = cal.spheres[0].circle();
+        // 15 mm in a 60 mm field of 256 px: 64 px.
+        assert!(
+            (c.r - 64.0).abs() < 0.15 && (c.cx - 127.5).abs() < 0.1,
+            "{c:?}"
+        );
+        // Seen from the simulator's target point, as its light file quotes them.
+        let at = in_calibration_frame(out.target.to_array());
+        let dirs = cal.directions_from(at);
+        let mut worst = 0.0f64;
+        for (d, t) in dirs.iter().zip(&out.stack.lights) {
+            let d = d.expect("placed").map(f64::from);
+            worst = worst.max(angle(d, *t));
+        }
+        // The ball's own reflection directions are off by the parallax of near LEDs.
+        let plain = cal
+            .lights
+            .iter()
+            .zip(&out.stack.lights)
+            .map(|(l, t)| angle(l.direction.unwrap(), *t))
+            .fold(0.0, f64::max);
+        eprintln!(
+            "rig16, {sensor}, mask {with_mask}: worst {worst:.3} deg from the target point; \
+             the ball's reflections {plain:.3} deg"
+        );
+        assert!(worst < 0.5, "worst {worst:.3} deg\n{}", cal.summary());
+        assert!(plain > 0.5, "near LEDs should show parallax: {plain:.3}");
+        // The LEDs themselves: on the ring (radius 65 mm).
+        for l in &cal.lights {
+            let p = l.position.as_ref().unwrap().as_ref().unwrap().position;
+            let r = (p[0] * p[0] + p[1] * p[1]).sqrt();
+            assert!((r - 65.0).abs() < 1.0, "LED at radius {r:.2} mm");
+        }
+    }
+}
+
+#[test]
+fn chrome_sphere_under_distant_lights_within_half_a_degree() {
+    let out = render("chrome-sphere", "dense96", 256, "mv12");
+    let cal =
+        calib::calibrate_lights(&frames_of(&out.stack, false), &LightOptions::default()).unwrap();
+    assert!(cal.rejected().is_empty(), "{}", cal.summary());
+    let worst = cal
+        .lights
+        .iter()
+        .zip(&out.stack.lights)
+        .map(|(l, t)| angle(l.direction.unwrap(), *t))
+        .fold(0.0, f64::max);
+    eprintln!("dense96, mv12, no mask: worst {worst:.3} deg");
+    assert!(worst < 0.5, "worst {worst:.3} deg\n{}", cal.summary());
+}
+
+fn normalised(v: &[[f32; 3]]) -> Vec<[f64; 3]> {
+    let m = v.iter().flatten().map(|x| f64::from(*x)).sum::<f64>() / (3 * v.len()) as f64;
+    v.iter().map(|r| r.map(|x| f64::from(x) / m)).collect()
+}
+
+fn worst_relative(a: &[[f32; 3]], b: &[[f32; 3]]) -> f64 {
+    normalised(a)
+        .iter()
+        .zip(normalised(b))
+        .flat_map(|(x, y)| (0..3).map(move |c| (x[c] / y[c] - 1.0).abs()))
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn white_card_intensities_within_two_percent() {
+    let out = render("white-target", "rig16", 128, "mv12");
+    let s = &out.stack;
+    // With the simulator's directions, and with those calibrated on the chrome sphere
+    // (from the LED positions, seen from the card's target point).
+    let (lights_cal, _) = calibrate_rig16("mv12", true);
+    let calibrated: Vec<[f32; 3]> = lights_cal
+        .directions_from(in_calibration_frame(out.target.to_array()))
+        .into_iter()
+        .map(Option::unwrap)
+        .collect();
+    for (what, lights) in [("true", &s.lights), ("calibrated", &calibrated)] {
+        let cal = calib::calibrate_intensities(
+            &s.frames,
+            s.dark.as_ref(),
+            lights,
+            &IntensityOptions {
+                mask: Some(s.mask.clone()),
+                ..IntensityOptions::default()
+            },
+        )
+        .unwrap();
+        let worst = worst_relative(&cal.intensities, &s.intensities);
+        eprintln!(
+            "white card, {what} directions: worst {:.3} %",
+            100.0 * worst
+        );
+        assert!(worst < 0.02, "{what}: worst {:.2} %", 100.0 * worst);
+    }
+    // The median over the card is biased by the LEDs' fall-off across it.
+    let median = calib::calibrate_intensities(
+        &s.frames,
+        s.dark.as_ref(),
+        &s.lights,
+        &IntensityOptions {
+            statistic: Statistic::Median,
+            ..IntensityOptions::default()
+        },
+    )
+    .unwrap();
+    eprintln!(
+        "white card, median statistic: worst {:.3} %",
+        100.0 * worst_relative(&median.intensities, &s.intensities)
+    );
+}
+
+#[test]
+fn capture_with_calibrated_lights_is_as_accurate_as_with_true_ones() {
+    let (lights_cal, _) = calibrate_rig16("mv12", true);
+    let card = render("white-target", "rig16", 128, "mv12");
+    let card_dirs: Vec<[f32; 3]> = lights_cal
+        .directions_from(in_calibration_frame(card.target.to_array()))
+        .into_iter()
+        .map(Option::unwrap)
+        .collect();
+    let intens = calib::calibrate_intensities(
+        &card.stack.frames,
+        card.stack.dark.as_ref(),
+        &card_dirs,
+        &IntensityOptions::default(),
+    )
+    .unwrap()
+    .intensities;
+    let solver = Classical::least_squares();
+    for scene in ["lambertian-sphere", "blobby"] {
+        let cap = render(scene, "rig16", 128, "mv12");
+        let truth = &cap.normals;
+        let mut calibrated = cap.stack.clone();
+        calibrated.lights = lights_cal
+            .directions_from(in_calibration_frame(cap.target.to_array()))
+            .into_iter()
+            .map(Option::unwrap)
+            .collect();
+        calibrated.intensities = intens.clone();
+        let e_true =
+            ErrorStats::compare(&solver.solve(&cap.stack).unwrap(), truth, &cap.stack.mask)
+                .unwrap();
+        let e_cal =
+            ErrorStats::compare(&solver.solve(&calibrated).unwrap(), truth, &cap.stack.mask)
+                .unwrap();
+        eprintln!(
+            "{scene}, least squares: mean {:.3} deg with the true lights, {:.3} with the calibrated",
+            e_true.mean_deg, e_cal.mean_deg
+        );
+        assert!(
+            (e_cal.mean_deg - e_true.mean_deg).abs() < 0.3,
+            "{scene}: true {:.3}, calibrated {:.3}",
+            e_true.mean_deg,
+            e_cal.mean_deg
+        );
+    }
+}
+
+#[test]
+fn simulated_masks() {
+    // A bright object on no table, and a mirror sphere (dark on the lit table).
+    for (scene, want) in [
+        ("lambertian-sphere", 0.99),
+        ("chrome-sphere", 0.99),
+        ("dark-blobby", 0.98),
+    ] {
+        let out = render(scene, "rig16", 128, "mv12");
+        let m = calib::auto_mask(
+            &out.stack.frames,
+            out.stack.dark.as_ref(),
+            &MaskOptions::default(),
+        )
+        .unwrap();
+        let iou = calib::mask::iou(&m.mask, &out.stack.mask);
+        eprintln!(
+            "{scene}: auto-mask IoU {iou:.4} ({} object)",
+            if m.dark_object { "dark" } else { "bright" }
+        );
+        assert!(iou > want, "{scene}: IoU {iou:.4}");
+    }
+    // A white object on a grey table: a clear error, not a wrong mask.
+    let out = render("blobby", "rig16", 96, "mv12");
+    let e = calib::auto_mask(
+        &out.stack.frames,
+        out.stack.dark.as_ref(),
+        &MaskOptions::default(),
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("no object stands out"), "{e}");
+}
