@@ -268,3 +268,82 @@ fn mismatched_lights_and_black_frames_are_errors() {
         .to_string();
     assert!(err.contains("light 3"), "{err}");
 }
+
+#[test]
+fn command_line_reads_lp_lights_and_writes_flat_fields() {
+    let lights = rig_lights(6);
+    let e = true_intensities(6);
+    let frames = render(
+        48,
+        64,
+        &lights,
+        &e,
+        |_, _| Some([0.0, 0.0, 1.0]),
+        |_, _, _| 1.0,
+        0.0,
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("card");
+    std::fs::create_dir(&data).unwrap();
+    let names: Vec<String> = (1..=6).map(|k| format!("{k:03}.png")).collect();
+    rig_diligent::lightfile::write_filenames(&data.join("filenames.txt"), &names).unwrap();
+    for (n, f) in names.iter().zip(&frames) {
+        rig_diligent::png::write_frame16(&data.join(n), f.view()).unwrap();
+    }
+    // A Relight file, listed in another order and with folders in its names.
+    let lp = dir.path().join("rig.lp");
+    let entries: Vec<_> = (0..6)
+        .rev()
+        .map(|k| rig_diligent::lightfile::LpEntry {
+            filename: format!("capture/{}", names[k]),
+            direction: lights[k].map(|v| v as f32),
+        })
+        .collect();
+    rig_diligent::lightfile::write_lp(&lp, &entries).unwrap();
+    let out = dir.path().join("light_intensities.txt");
+    let flat = dir.path().join("flat");
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_rigd"))
+        .args(["calibrate", "intensities"])
+        .arg(&data)
+        .arg("--lights")
+        .arg(&lp)
+        .arg("--out")
+        .arg(&out)
+        .arg("--flat-field")
+        .arg(&flat)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let got = rig_diligent::lightfile::read_triples(&out).unwrap();
+    let worst = worst_relative(&got, &normalised(&e));
+    assert!(worst < 0.005, "worst {:.3} %", 100.0 * worst);
+    for n in ["001", "006"] {
+        let m = rig_diligent::npy::read_normals(&flat.join(format!("{n}.npy"))).unwrap();
+        assert_eq!(m.dim(), (48, 64, 3));
+        assert!(
+            m.iter().all(|v| (v - 1.0).abs() < 0.02),
+            "an even beam is flat"
+        );
+    }
+    // A light file that lacks a frame: a clear error.
+    rig_diligent::lightfile::write_lp(&lp, &entries[1..]).unwrap();
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_rigd"))
+        .args(["calibrate", "intensities"])
+        .arg(&data)
+        .arg("--lights")
+        .arg(&lp)
+        .arg("--out")
+        .arg(dir.path().join("x.txt"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        !run.status.success() && stderr.contains("has no light for frame 006.png"),
+        "{stderr}"
+    );
+}

@@ -190,3 +190,36 @@ fn diligent_ball_auto_mask_agrees_with_its_mask() {
     assert!(iou > 0.97, "IoU {iou:.4}");
     assert_eq!(m.components.len(), 1);
 }
+
+#[test]
+fn command_line_writes_the_mask_and_compares_it() {
+    let (frames, dark, truth) = scene(130, 160);
+    let dir = tempfile::tempdir().unwrap();
+    let names: Vec<String> = (1..=frames.len()).map(|k| format!("{k:03}.png")).collect();
+    rig_diligent::lightfile::write_filenames(&dir.path().join("filenames.txt"), &names).unwrap();
+    for (n, f) in names.iter().zip(&frames) {
+        rig_diligent::png::write_frame16(&dir.path().join(n), f.view()).unwrap();
+    }
+    rig_diligent::png::write_frame16(&dir.path().join("dark.png"), dark.view()).unwrap();
+    rig_diligent::png::write_mask(&dir.path().join("mask.png"), &truth).unwrap();
+    let out = dir.path().join("auto.png");
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_rigd"))
+        .args(["calibrate", "mask"])
+        .arg(dir.path())
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    assert!(
+        stdout.contains("IoU with the folder's mask.png: 0.99"),
+        "{stdout}"
+    );
+    let m = rig_diligent::png::read_mask(&out).unwrap();
+    assert!(calib::mask::iou(&m, &truth) > 0.99);
+}
