@@ -6,8 +6,9 @@
 //! the camera, orthographic view along -z).
 //!
 //! # Layout
-//! - [`lights`]: [`calibrate_lights`], directions (and LED positions) from sphere frames,
-//!   writing DiLiGenT or Relight `.lp` light files.
+//! - [`lights`]: [`calibrate_lights`], directions (and LED positions) from sphere frames.
+//! - [`lightfiles`]: writing them: DiLiGenT or Relight `.lp` light files, LED positions, the
+//!   printed summary, directions seen from a point.
 //! - [`sphere`]: finding the spheres' outlines (mask edge or sub-pixel edges in the frames).
 //! - [`highlight`]: one frame's highlight on a sphere, or why it was rejected.
 //! - [`near`]: placing the LEDs from two spheres' rays, or one sphere and the LEDs' plane.
@@ -25,6 +26,7 @@ pub mod circle;
 pub mod error;
 pub mod highlight;
 pub mod intensities;
+pub mod lightfiles;
 pub mod lights;
 pub mod linalg;
 pub mod mask;
@@ -41,7 +43,8 @@ pub use intensities::{
     IntensityCalibration, IntensityOptions, Normalise, Statistic, Target, calibrate_intensities,
     flat_fields,
 };
-pub use lights::{LightCalibration, LightFormat, LightOptions, LightResult, calibrate_lights};
+pub use lightfiles::LightFormat;
+pub use lights::{LightCalibration, LightOptions, LightResult, calibrate_lights};
 pub use mask::{AutoMask, MaskOptions, Polarity, auto_mask};
 pub use near::Geometry;
 pub use sphere::{Sphere, SphereOptions};
