@@ -348,7 +348,7 @@ fn mask(a: MaskArgs) -> anyhow::Result<()> {
         if frames.dark.is_some() {
             ""
         } else {
-            " (no dark.png: max over frames only)"
+            " (no dark.png: the frames alone)"
         }
     );
     if let Some(given) = &frames.mask {
