@@ -66,7 +66,7 @@ fn the_solver_applies_the_canonical_order() {
 
     // The network itself is order-sensitive, so the test above can fail: fed the frames in
     // another order without sorting, it answers differently.
-    let mut p = Prepared::new(stack, solver.card().receptive_radius, 16).unwrap();
+    let mut p = Prepared::new(stack, solver.card().receptive_radius, 8).unwrap();
     rms_normalise(&mut p.images);
     let run = |order: &[usize]| {
         let images = p.images.select(Axis(0), order).insert_axis(Axis(0));
@@ -113,8 +113,10 @@ fn cut(stack: &Stack, y0: usize, x0: usize) -> Stack {
 fn tiles_join_without_seams() {
     let stack = &quarter();
     let whole = cnn(Some(4096)).solve(stack).unwrap();
-    let tiled_solver = cnn(Some(48));
-    let tiled = tiled_solver.solve(stack).unwrap();
+    let tiled_solver = cnn(Some(24));
+    let (tiled, stats) = tiled_solver.solve_with_stats(stack).unwrap();
+    // Several tiles; the corner away from the quarter ball owns no object pixel and is skipped.
+    assert!(stats.tiles > 4 && stats.ran < stats.tiles, "{stats:?}");
     let d = max_diff(&whole, &tiled);
     assert!(d < 1e-4, "tiled differs from whole by {d}");
     // Unit normals on the object, zero off it.
@@ -134,4 +136,38 @@ fn tiles_join_without_seams() {
     assert_eq!(tiled_solver.network().cached_plans(), 1);
     let _ = tiled_solver.solve(stack).unwrap();
     assert_eq!(tiled_solver.network().cached_plans(), 1);
+}
+
+#[test]
+fn subsets_average_interleaved_passes() {
+    let stack = &quarter();
+    let options = CnnOptions {
+        subset: Some(8),
+        ..CnnOptions::default()
+    };
+    let solver = Cnn::embedded(options).unwrap().unwrap();
+    assert_eq!(solver.parts(16), 2);
+    let averaged = solver.solve(stack).unwrap();
+    // By hand: the two interleaved halves of the canonical order, each solved alone.
+    let order = rigd::solve::preprocess::canonical_order(&stack.lights);
+    let single = cnn(None);
+    let halves: Vec<NormalMap> = (0..2)
+        .map(|p| {
+            let idx: Vec<usize> = order.iter().copied().skip(p).step_by(2).collect();
+            single.solve(&stack.select(&idx)).unwrap()
+        })
+        .collect();
+    let mut want = &halves[0] + &halves[1];
+    for mut v in want.lanes_mut(Axis(2)) {
+        let len = v.iter().map(|x| x * x).sum::<f32>().sqrt();
+        if len > 0.0 {
+            v /= len;
+        }
+    }
+    let d = max_diff(&averaged, &want);
+    assert!(d < 1e-5, "{d}");
+    assert!(
+        max_diff(&averaged, &halves[0]) > 1e-4,
+        "the halves should differ"
+    );
 }

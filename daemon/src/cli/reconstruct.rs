@@ -40,6 +40,10 @@ pub struct Args {
     /// Tile side in pixels for the network; default: from the memory the images need.
     #[arg(long)]
     pub tile: Option<usize>,
+    /// Run the network on interleaved subsets of about this many images and average the
+    /// normals, when there are more lights than that; default: one pass over all.
+    #[arg(long)]
+    pub subset: Option<usize>,
 }
 
 /// What `rigd reconstruct` did.
@@ -90,6 +94,7 @@ pub fn reconstruct(args: &Args) -> anyhow::Result<Report> {
         options.threads = t;
     }
     options.tile = args.tile;
+    options.subset = args.subset;
     let solver = solve::build(args.solver, args.model.as_deref(), &options)?;
     let started = Instant::now();
     let normals = solver.solve(&stack)?;

@@ -93,6 +93,16 @@ pub fn build(
     model: Option<&Path>,
     options: &CnnOptions,
 ) -> Result<Arc<dyn Solver>> {
+    build_with(kind, model, cnn::EMBEDDED, options)
+}
+
+/// [`build`] with `embedded` standing for the model built into the binary.
+fn build_with(
+    kind: SolverKind,
+    model: Option<&Path>,
+    embedded: Option<(&[u8], &[u8])>,
+    options: &CnnOptions,
+) -> Result<Arc<dyn Solver>> {
     if kind != SolverKind::Cnn && model.is_some() {
         tracing::warn!("--model is only used by the cnn solver; {kind} ignores it");
     }
@@ -102,7 +112,11 @@ pub fn build(
         SolverKind::Cnn => {
             let cnn = match model {
                 Some(path) => Some(Cnn::load(path, options.clone())?),
-                None => Cnn::embedded(options.clone()).transpose()?,
+                None => embedded
+                    .map(|(onnx, card)| {
+                        Cnn::from_bytes(onnx, card, Path::new("<embedded>"), options.clone())
+                    })
+                    .transpose()?,
             };
             match cnn {
                 Some(cnn) => {
@@ -133,4 +147,43 @@ pub fn reconstruct(
     lights: &LightSelection,
 ) -> Result<NormalMap> {
     solver.solve(&lights.apply(stack)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kinds_parse_and_print() {
+        for k in [SolverKind::Cnn, SolverKind::Ls, SolverKind::Robust] {
+            assert_eq!(k.to_string().parse::<SolverKind>().unwrap(), k);
+        }
+        let e = "magic".parse::<SolverKind>().unwrap_err().to_string();
+        assert!(e.contains("magic") && e.contains("robust"), "{e}");
+    }
+
+    #[test]
+    fn cnn_falls_back_to_least_squares_only_without_a_model() {
+        let o = CnnOptions::default();
+        assert_eq!(
+            build_with(SolverKind::Cnn, None, None, &o).unwrap().name(),
+            "ls"
+        );
+        assert_eq!(
+            build_with(SolverKind::Robust, None, None, &o)
+                .unwrap()
+                .name(),
+            "robust"
+        );
+        // A broken embedded model is an error, not a fallback.
+        let broken = Some((&b"not onnx"[..], &b"{}"[..]));
+        assert!(build_with(SolverKind::Cnn, None, broken, &o).is_err());
+        // So is a model path that does not exist.
+        let missing = Path::new("/nonexistent/m.onnx");
+        assert!(build_with(SolverKind::Cnn, Some(missing), None, &o).is_err());
+        if let Some(shipped) = cnn::EMBEDDED {
+            let s = build_with(SolverKind::Cnn, None, Some(shipped), &o).unwrap();
+            assert_eq!(s.name(), "cnn");
+        }
+    }
 }

@@ -13,26 +13,26 @@ pub mod tiles;
 
 use std::path::{Path, PathBuf};
 
-use ndarray::{Array3, Array4, Axis, s};
+use ndarray::{Array2, Array3, Array4, Axis, s};
 use rig_diligent::{NormalMap, Stack};
 
 use self::card::ModelCard;
 use self::network::Network;
 use super::Solver;
 use super::error::{Result, SolveError};
-use super::preprocess::{Prepared, rms_normalise};
+use super::preprocess::{Prepared, Rect, rms_normalise};
 
 /// Region sizes are rounded up to a multiple of this (where the frame allows) so that
 /// captures of similar objects share plans.
-const SIZE_QUANTUM: usize = 16;
+const SIZE_QUANTUM: usize = 8;
 /// Smallest automatic tile side.
 const MIN_TILE: usize = 32;
 /// Largest automatic tile side.
 const MAX_TILE: usize = 1024;
-/// Bytes of working memory per image, channel and pixel the forward pass needs, a measured
-/// multiple of the 4 bytes of one activation (input, output and padding buffers live at
-/// once).
-const BYTES_PER_ACTIVATION: usize = 4 * 6;
+/// Bytes of working memory per image, channel and pixel the forward pass needs: 4 bytes
+/// of one activation times the 3 to 3.5 activations that live at once (measured peak
+/// resident memory, `bench/README.md`), rounded up.
+const BYTES_PER_ACTIVATION: usize = 4 * 4;
 /// Channels assumed when the card does not give the width.
 const DEFAULT_WIDTH: usize = 128;
 
@@ -57,6 +57,10 @@ pub struct CnnOptions {
     pub tile: Option<usize>,
     /// Working memory one tile may use, in MiB, when `tile` is `None`.
     pub memory_mb: usize,
+    /// Solve more than this many images as interleaved subsets of about this size (in
+    /// canonical order) and average the normals, for models trained on fewer images;
+    /// `None`: one pass over all.
+    pub subset: Option<usize>,
 }
 
 impl Default for CnnOptions {
@@ -64,9 +68,23 @@ impl Default for CnnOptions {
         CnnOptions {
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
             tile: None,
-            memory_mb: 1024,
+            memory_mb: 2048,
+            subset: None,
         }
     }
+}
+
+/// What one CNN pass did.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PassStats {
+    /// The region of the frame the network saw (mask bounding box, halo, rounding).
+    pub region: Rect,
+    /// Input window of every tile (rows, columns): at most the tile side, balanced.
+    pub window: (usize, usize),
+    /// Tiles the region was cut into.
+    pub tiles: usize,
+    /// Tiles that ran (the others own no object pixel).
+    pub ran: usize,
 }
 
 /// The MT-PS-CNN solver. Frames may come in any order: it applies the canonical order.
@@ -120,7 +138,7 @@ impl Cnn {
         &self.network
     }
 
-    /// The tile side used for `q` images.
+    /// The largest tile side for `q` images.
     pub fn tile_size(&self, q: usize) -> usize {
         let halo = self.card.receptive_radius;
         let floor = MIN_TILE.max(2 * halo + 8);
@@ -134,33 +152,83 @@ impl Cnn {
         side.clamp(floor, MAX_TILE)
     }
 
-    fn solve_prepared(&self, p: &mut Prepared) -> Result<Array3<f32>> {
-        rms_normalise(&mut p.images);
-        let (q, _, h, w) = p.images.dim();
+    /// Number of interleaved subsets `q` images are solved in (1: one pass).
+    pub fn parts(&self, q: usize) -> usize {
+        match self.options.subset {
+            Some(s) if s > 0 && q > s => ((q as f64 / s as f64).round() as usize).max(1),
+            _ => 1,
+        }
+    }
+
+    /// Solves like [`Solver::solve`] and says how the pass went.
+    pub fn solve_with_stats(&self, stack: &Stack) -> Result<(NormalMap, PassStats)> {
+        let mut p = Prepared::new(stack, self.card.receptive_radius, SIZE_QUANTUM)?;
+        let q = p.len();
+        let parts = self.parts(q);
+        if parts == 1 {
+            let mut images = std::mem::replace(&mut p.images, Array4::zeros((0, 0, 0, 0)));
+            rms_normalise(&mut images);
+            let (crop, stats) = self.pass(images, &p.lights, &p.mask, p.region)?;
+            return Ok((p.uncrop(&crop), stats));
+        }
+        // Interleaved subsets of the canonical order (frames j, j + parts, ...), each
+        // normalised by itself as `rms-v1` asks, normals averaged.
+        let mut sum = Array3::<f32>::zeros((p.mask.nrows(), p.mask.ncols(), 3));
+        let mut stats = None;
+        for part in 0..parts {
+            let idx: Vec<usize> = (part..q).step_by(parts).collect();
+            let mut images = p.images.select(Axis(0), &idx);
+            rms_normalise(&mut images);
+            let lights: Vec<[f32; 3]> = idx.iter().map(|&i| p.lights[i]).collect();
+            let (n, s) = self.pass(images, &lights, &p.mask, p.region)?;
+            sum += &n;
+            stats = Some(s);
+        }
+        for mut v in sum.lanes_mut(Axis(2)) {
+            let len = v.iter().map(|x| x * x).sum::<f32>().sqrt();
+            if len > 1e-12 {
+                v /= len;
+            }
+        }
+        Ok((p.uncrop(&sum), stats.expect("parts >= 1")))
+    }
+
+    /// One network pass over normalised `images` (Q x 3 x h x w) of `region`, tiled.
+    fn pass(
+        &self,
+        images: Array4<f32>,
+        lights: &[[f32; 3]],
+        mask: &Array2<bool>,
+        region: Rect,
+    ) -> Result<(Array3<f32>, PassStats)> {
+        let (q, _, h, w) = images.dim();
         let halo = self.card.receptive_radius;
-        let lights = Array3::from_shape_fn((1, q, 3), |(_, k, c)| p.lights[k][c]);
+        let lights = Array3::from_shape_fn((1, q, 3), |(_, k, c)| lights[k][c]);
         let mut normals = Array3::<f32>::zeros((h, w, 3));
-        let tiles = tiles::tiles(h, w, self.tile_size(q), halo);
+        let tile = self.tile_size(q);
+        let window = (
+            tiles::balanced(h, tile, halo),
+            tiles::balanced(w, tile, halo),
+        );
+        let tiles = tiles::tiles(h, w, tile, halo);
         let mut ran = 0;
         for t in &tiles {
-            let owned = p.mask.slice(s![t.own_rows.clone(), t.own_cols.clone()]);
+            let owned = mask.slice(s![t.own_rows.clone(), t.own_cols.clone()]);
             if !owned.iter().any(|&m| m) {
                 continue;
             }
             ran += 1;
-            let images = p
-                .images
+            let window = images
                 .slice(s![.., .., t.rows.clone(), t.cols.clone()])
                 .insert_axis(Axis(0))
                 .as_standard_layout()
                 .into_owned();
-            let mask = p
-                .mask
+            let window_mask = mask
                 .slice(s![t.rows.clone(), t.cols.clone()])
                 .mapv(|m| if m { 1.0f32 } else { 0.0 })
                 .insert_axis(Axis(0))
                 .insert_axis(Axis(0));
-            let out: Array4<f32> = self.network.run(images, lights.clone(), mask)?;
+            let out: Array4<f32> = self.network.run(window, lights.clone(), window_mask)?;
             for y in t.own_rows.clone() {
                 for x in t.own_cols.clone() {
                     for c in 0..3 {
@@ -170,7 +238,13 @@ impl Cnn {
             }
         }
         tracing::debug!(tiles = tiles.len(), ran, q, h, w, "cnn pass");
-        Ok(normals)
+        let stats = PassStats {
+            region,
+            window,
+            tiles: tiles.len(),
+            ran,
+        };
+        Ok((normals, stats))
     }
 }
 
@@ -180,8 +254,6 @@ impl Solver for Cnn {
     }
 
     fn solve(&self, stack: &Stack) -> Result<NormalMap> {
-        let mut p = Prepared::new(stack, self.card.receptive_radius, SIZE_QUANTUM)?;
-        let crop = self.solve_prepared(&mut p)?;
-        Ok(p.uncrop(&crop))
+        Ok(self.solve_with_stats(stack)?.0)
     }
 }

@@ -25,15 +25,15 @@ pub struct Tile {
 /// smaller), consecutive windows `size - 2 halo` apart, the last one ending at `n`.
 ///
 /// # Panics
-/// If `size <= 2 * halo`.
+/// If `n > size` and `size <= 2 * halo`.
 pub fn axis(n: usize, size: usize, halo: usize) -> Vec<(Range<usize>, Range<usize>)> {
+    if n <= size {
+        return vec![(0..n, 0..n)];
+    }
     assert!(
         size > 2 * halo,
         "tile {size} must exceed twice the halo {halo}"
     );
-    if n <= size {
-        return vec![(0..n, 0..n)];
-    }
     let stride = size - 2 * halo;
     let mut starts: Vec<usize> = (0..)
         .map(|i| i * stride)
@@ -54,10 +54,29 @@ pub fn axis(n: usize, size: usize, halo: usize) -> Vec<(Range<usize>, Range<usiz
         .collect()
 }
 
-/// The tiles of an `h` x `w` region, row-major.
-pub fn tiles(h: usize, w: usize, size: usize, halo: usize) -> Vec<Tile> {
-    let ys = axis(h, size, halo);
-    let xs = axis(w, size, halo);
+/// The smallest window size, at most `max`, that cuts an axis of length `n` into as few
+/// equal windows as `max` allows: the work spreads evenly instead of the last window
+/// overlapping its neighbour by almost a whole tile.
+///
+/// # Panics
+/// If `max <= 2 * halo`.
+pub fn balanced(n: usize, max: usize, halo: usize) -> usize {
+    assert!(
+        max > 2 * halo,
+        "tile {max} must exceed twice the halo {halo}"
+    );
+    if n <= max {
+        return n;
+    }
+    let parts = (n - 2 * halo).div_ceil(max - 2 * halo);
+    (n - 2 * halo).div_ceil(parts) + 2 * halo
+}
+
+/// The tiles of an `h` x `w` region, row-major, windows at most `max` on a side and of
+/// equal size ([`balanced`] along each axis).
+pub fn tiles(h: usize, w: usize, max: usize, halo: usize) -> Vec<Tile> {
+    let ys = axis(h, balanced(h, max, halo), halo);
+    let xs = axis(w, balanced(w, max, halo), halo);
     let mut out = Vec::with_capacity(ys.len() * xs.len());
     for (rows, own_rows) in &ys {
         for (cols, own_cols) in &xs {
@@ -114,6 +133,33 @@ mod tests {
             }
         }
         assert!(count.iter().all(|&c| c == 1));
-        assert!(t.iter().all(|t| t.rows.len() == 16 && t.cols.len() == 16));
+        // Balanced: 50 rows in 5 windows of 15, 31 columns in 3 windows of 15.
+        assert!(
+            t.iter().all(|t| t.rows.len() == 15 && t.cols.len() == 15),
+            "{t:?}"
+        );
+        assert_eq!(t.len(), 15);
+    }
+
+    #[test]
+    fn balanced_windows_are_as_few_and_small_as_possible() {
+        for n in 1..300 {
+            for max in [8usize, 20, 64, 208] {
+                let halo = 3;
+                let size = balanced(n, max, halo);
+                assert!(size <= max && size <= n);
+                let count = axis(n, size, halo).len();
+                let fewest = if n <= max {
+                    1
+                } else {
+                    (n - 6).div_ceil(max - 6)
+                };
+                assert_eq!(count, fewest, "n {n} max {max} size {size}");
+                // One pixel smaller would need another window.
+                if n > max && size - 1 > 2 * halo {
+                    assert!(axis(n, size - 1, halo).len() > count, "n {n} max {max}");
+                }
+            }
+        }
     }
 }
