@@ -122,14 +122,22 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--cache", default=None, help="folder for decoded frames (speeds up reruns)")
     ap.add_argument("--subset", type=int, default=16)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--sets", default="all,16", help="light sets: all and/or 16 (comma-separated)")
     ap.add_argument("--json", default=None, help="write the figures here")
     a = ap.parse_args(argv)
-    folder = read_folder(a.folder, a.cache)
+    wanted = a.sets.split(",")
+    spread = spread_lights(np.loadtxt(Path(a.folder) / "light_directions.txt").reshape(-1, 3), 16)
+    # Only the 16 frames are decoded when only the 16-light set is asked for.
+    folder = read_folder(a.folder, a.cache, only=None if "all" in wanted else spread)
     if folder.normals is None:
         raise SystemExit(f"{a.folder}: no Normal_gt.npy")
     q = len(folder.lights)
-    sets = {f"all_{q}": np.arange(q), "spread_16": spread_lights(folder.lights, 16)}
-    res = {"object": Path(a.folder).name, "spread_16_indices": sets["spread_16"].tolist(),
+    sets = {}
+    if "all" in wanted:
+        sets[f"all_{q}"] = np.arange(q)
+    if "16" in wanted:
+        sets["spread_16"] = spread if "all" in wanted else np.arange(16)
+    res = {"object": Path(a.folder).name, "spread_16_indices": spread.tolist(),
            "results": evaluate(a.model, folder, sets, a.subset, a.threads)}
     text = json.dumps(res, indent=2)
     print(text)

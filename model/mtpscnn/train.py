@@ -109,6 +109,15 @@ class RunLog:
             f.write(json.dumps(record) + "\n")
 
 
+def describe(ds: Dataset) -> str:
+    """One line saying what a dataset is, from its ``dataset.json``."""
+    m = ds.meta
+    text = f"{m.get('format')}: {len(ds)} samples of {ds.q} images {ds.s}x{ds.s}, seed {m.get('seed', '?')}"
+    if m.get("arguments"):
+        text += f", arguments {json.dumps(m['arguments'], separators=(',', ':'))}"
+    return text
+
+
 def lr_at(p: Profile, progress: float) -> float:
     progress = min(max(progress, 0.0), 1.0)
     return p.lr * (p.lr_final + (1.0 - p.lr_final) * 0.5 * (1.0 + math.cos(math.pi * progress)))
@@ -168,12 +177,12 @@ def train(args: argparse.Namespace) -> dict:
 
     def record() -> dict:
         return {
-            "training": {"data": f"{train_ds.meta.get('arguments', args.data)}", "dataset": str(args.data),
+            "training": {"data": describe(train_ds), "dataset": Path(args.data).name,
                          "samples": len(train_ds), "steps": state["step"], "batch": prof.batch,
                          "images": f"{lo}-{hi}", "crop": prof.crop, "wall_s": round(state["wall_s"], 1),
                          "device": str(device)},
             "validation": {"mean_angular_error_deg": None if math.isinf(state["best"]) else round(state["best"], 3),
-                           "set": f"{args.val} ({len(val_ds)} samples, {min(prof.val_images, val_ds.q)} images each)"},
+                           "set": f"{describe(val_ds)}; whole samples, {min(prof.val_images, val_ds.q)} images each"},
         }
 
     def save(path: Path) -> None:
