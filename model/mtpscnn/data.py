@@ -185,7 +185,8 @@ class Batcher:
     """Makes batches from a `Dataset`.
 
     Training batches: ``batch`` random samples; one image count ``q`` per batch drawn from
-    ``[images_min, images_max]`` (capped at the dataset's Q) and a random subset of that many
+    ``[images_min, images_max]`` (capped at the dataset's Q; uniformly, or log-uniformly
+    with ``images_dist="log"``) and a random subset of that many
     images per sample; rescale to a random size in ``[crop, S]`` and a random ``crop`` x
     ``crop`` crop (PS-FCN); a random flip/transposition. Then `finish`.
     """
@@ -197,6 +198,7 @@ class Batcher:
     crop: int = 32
     rescale: bool = True
     flips: bool = True
+    images_dist: str = "uniform"
     device: str | torch.device = "cpu"
     seed: int = 0
 
@@ -211,7 +213,10 @@ class Batcher:
 
     def train_batch(self) -> dict[str, torch.Tensor]:
         lo, hi = self.image_counts()
-        q = int(self.rng.integers(lo, hi + 1))
+        if self.images_dist == "log":  # as many batches per octave of image counts
+            q = int(np.floor(np.exp(self.rng.uniform(np.log(lo), np.log(hi + 1)))))
+        else:
+            q = int(self.rng.integers(lo, hi + 1))
         idx = np.sort(self.rng.choice(len(self.data), size=self.batch, replace=len(self.data) < self.batch))
         raw = self.data.batch(idx, self.device)
         out = {k: [] for k in ("images", "intensities", "lights", "mask", "normals")}

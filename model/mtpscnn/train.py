@@ -51,6 +51,7 @@ class Profile:
     n: int = 3
     k: int = 3
     l: int = 3  # noqa: E741
+    images_dist: str = "uniform"
     threads: int = 2
     amp: bool = False
 
@@ -138,7 +139,7 @@ def train(args: argparse.Namespace) -> dict:
 
     prof = PROFILES[args.profile]
     prof = replace(prof, **{k: getattr(args, k) for k in ("width", "batch", "images_min", "images_max", "crop",
-                                                           "steps", "minutes", "lr", "dropout", "val_images")
+                                                           "steps", "minutes", "lr", "dropout", "val_images", "images_dist")
                             if getattr(args, k) is not None})
     device = torch.device(args.device or ("cuda" if torch.cuda.is_available() else "cpu"))
     torch.set_num_threads(prof.threads if device.type == "cpu" else max(1, os.cpu_count() or 1))
@@ -164,7 +165,7 @@ def train(args: argparse.Namespace) -> dict:
         train_ds.to(device)
         val_ds.to(device)
     batcher = Batcher(train_ds, batch=prof.batch, images_min=prof.images_min, images_max=prof.images_max,
-                      crop=prof.crop, device=device, seed=args.seed + 1)
+                      crop=prof.crop, images_dist=prof.images_dist, device=device, seed=args.seed + 1)
     if state["rng"] is not None:
         batcher.rng.bit_generator.state = state["rng"]
     val_batcher = Batcher(val_ds, batch=prof.batch, crop=min(prof.crop, val_ds.s), device=device)
@@ -261,7 +262,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--no-mask", action="store_true", help="ablation: lighting map without the mask")
     ap.add_argument("--stage-order", default="T-IRFE-IAFE", choices=["T-IRFE-IAFE", "T-IAFE-IRFE", "M-IRFE-IAFE"])
     for k, t in (("width", int), ("batch", int), ("images_min", int), ("images_max", int), ("crop", int),
-                 ("steps", int), ("minutes", float), ("lr", float), ("dropout", float), ("val_images", int)):
+                 ("steps", int), ("minutes", float), ("lr", float), ("dropout", float), ("val_images", int),
+                 ("images_dist", str)):
         ap.add_argument("--" + k.replace("_", "-"), type=t, default=None, help="override the profile")
     ap.add_argument("--epoch-steps", type=int, default=None, help="steps between validations (default: one epoch)")
     ap.add_argument("--checkpoint-every", type=int, default=200)

@@ -97,3 +97,12 @@ def test_bad_dataset_folders_are_refused(tmp_path):
     root = write_dataset(tmp_path / "e", lambertian_samples(2, 4, 8), meta={"format": "something-else"})
     with pytest.raises(DatasetError, match="format"):
         Dataset(root)
+
+
+def test_log_distribution_of_image_counts_covers_each_octave(tmp_path):
+    ds = Dataset(write_dataset(tmp_path / "d", lambertian_samples(4, 64, 8, seed=1)))
+    bt = Batcher(ds, batch=1, images_min=8, images_max=64, crop=8, rescale=False, flips=False, images_dist="log")
+    qs = np.array([bt.train_batch()["images"].shape[1] for _ in range(300)])
+    assert qs.min() >= 8 and qs.max() <= 64
+    octaves = [((qs >= a) & (qs < 2 * a)).mean() for a in (8, 16, 32)]
+    assert all(0.2 < f < 0.47 for f in octaves), octaves
