@@ -58,8 +58,10 @@ class Profile:
 
 PROFILES = {
     # Two shared CPU cores, about an hour (see README.md for the measured step time).
-    "cpu": Profile(width=16, batch=8, images_min=8, images_max=32, crop=32, steps=100_000, minutes=60.0,
-                   lr=2e-3, dropout=0.0, val_images=16),
+    # Width 16 (11.6K parameters): narrow layers are memory-bound on CPUs, and every halving of
+    # the width roughly halves the step time. No dropout: too few steps to need it.
+    "cpu": Profile(width=16, batch=8, images_min=8, images_max=64, crop=32, steps=1200, minutes=90.0,
+                   lr=2e-3, dropout=0.0, val_images=16, images_dist="log"),
     # The paper's network and recipe (batch 32, 32 images, 32x32 crops) on one GPU, ~6 minutes.
     "paper": Profile(width=128, batch=32, images_min=16, images_max=32, crop=32, steps=100_000, minutes=6.0,
                      lr=1e-3, dropout=0.2, val_images=32, threads=16, amp=True),
@@ -132,14 +134,14 @@ def train(args: argparse.Namespace) -> dict:
         if not last.is_file():
             raise SystemExit(f"{last}: nothing to resume")
         saved = json.loads((run / "args.json").read_text())
-        for k in ("resume", "steps", "minutes", "device", "no_progress"):
+        for k in ("resume", "device", "no_progress"):
             saved.pop(k, None)
         vars(args).update({k: v for k, v in saved.items() if k not in args.explicit})
     (run / "args.json").write_text(json.dumps({k: v for k, v in vars(args).items() if k != "explicit"}, indent=2))
 
     prof = PROFILES[args.profile]
     prof = replace(prof, **{k: getattr(args, k) for k in ("width", "batch", "images_min", "images_max", "crop",
-                                                           "steps", "minutes", "lr", "dropout", "val_images", "images_dist")
+                                                           "steps", "minutes", "lr", "dropout", "val_images", "images_dist", "threads")
                             if getattr(args, k) is not None})
     device = torch.device(args.device or ("cuda" if torch.cuda.is_available() else "cpu"))
     torch.set_num_threads(prof.threads if device.type == "cpu" else max(1, os.cpu_count() or 1))
@@ -263,7 +265,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--stage-order", default="T-IRFE-IAFE", choices=["T-IRFE-IAFE", "T-IAFE-IRFE", "M-IRFE-IAFE"])
     for k, t in (("width", int), ("batch", int), ("images_min", int), ("images_max", int), ("crop", int),
                  ("steps", int), ("minutes", float), ("lr", float), ("dropout", float), ("val_images", int),
-                 ("images_dist", str)):
+                 ("images_dist", str), ("threads", int)):
         ap.add_argument("--" + k.replace("_", "-"), type=t, default=None, help="override the profile")
     ap.add_argument("--epoch-steps", type=int, default=None, help="steps between validations (default: one epoch)")
     ap.add_argument("--checkpoint-every", type=int, default=200)
