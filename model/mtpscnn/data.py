@@ -263,7 +263,7 @@ def write_dataset(root: str | Path, samples: dict[str, np.ndarray], shard_size: 
         d.mkdir(parents=True, exist_ok=True)
         for k, dt in dtypes.items():
             np.save(d / f"{k}.npy", np.ascontiguousarray(samples[k][start:start + shard_size]).astype(dt))
-        (d / "samples.json").write_text(json.dumps([{"shape": "lambertian-blob", "material": "lambertian", "seed": j}
+        (d / "samples.json").write_text(json.dumps([{"shape": "blobby", "material": {"name": "lambertian", "class": "matte"}, "seed": j}
                                                     for j in range(start, min(n, start + shard_size))]))
     info = {"format": FORMAT, "samples": int(n), "images": int(q), "size": int(s)}
     info.update(meta or {})

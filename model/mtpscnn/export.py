@@ -127,6 +127,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--width", type=int, default=32, help="with --random")
     ap.add_argument("--profile", default=None, help="card's profile (default: the checkpoint's)")
     ap.add_argument("--eval-json", help="evaluation figures to put in the card")
+    ap.add_argument("--training-note", help="a line on where the training data came from, for the card")
     ap.add_argument("--out", required=True, help="ONNX path; the card goes beside it")
     a = ap.parse_args(argv)
     if a.random:
@@ -136,6 +137,8 @@ def main(argv: list[str] | None = None) -> None:
         model, ck = load_checkpoint(a.checkpoint)
         training, validation, profile = ck.get("training"), ck.get("validation"), ck.get("profile")
     evaluation = json.loads(Path(a.eval_json).read_text()) if a.eval_json else None
+    if a.training_note and training is not None:
+        training = {**training, "note": a.training_note}
     onnx_path = export_onnx(model, a.out)
     card = make_card(model, onnx_path, a.profile or profile, training, validation, evaluation)
     print(write_card(card, onnx_path))

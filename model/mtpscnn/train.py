@@ -115,7 +115,7 @@ class RunLog:
 def describe(ds: Dataset) -> str:
     """One line saying what a dataset is, from its ``dataset.json``."""
     m = ds.meta
-    text = f"{m.get('format')}: {len(ds)} samples of {ds.q} images {ds.s}x{ds.s}, seed {m.get('seed', '?')}"
+    text = f"{m.get('generator', '?')} {m.get('format')}: {len(ds)} samples of {ds.q} images {ds.s}x{ds.s}, seed {m.get('seed', '?')}"
     if m.get("arguments"):
         text += f", arguments {json.dumps(m['arguments'], separators=(',', ':'))}"
     return text

@@ -84,3 +84,22 @@ def test_spread_lights_covers_the_directions():
     def hole(sel):
         return np.degrees(np.arccos(np.clip(l @ l[sel].T, -1, 1)).min(axis=1).max())
     assert hole(idx) < min(hole(rng.choice(200, 16, replace=False)) for _ in range(20))
+
+
+def test_per_class_comparison_on_dataset_samples(tmp_path):
+    import torch
+
+    from mtpscnn.data import Dataset, lambertian_samples, write_dataset
+    from mtpscnn.evaluate import Cnn
+    from mtpscnn.evaluate_sim import evaluate_dataset
+    from mtpscnn.export import export_onnx
+    from mtpscnn.net import MTPSCNN, Config
+
+    ds = Dataset(write_dataset(tmp_path / "d", lambertian_samples(3, 20, 16, seed=4)))
+    torch.manual_seed(0)
+    onnx_path = export_onnx(MTPSCNN(Config(width=8)), tmp_path / "m.onnx")
+    res = evaluate_dataset({"cnn": Cnn(onnx_path, threads=1)}, ds, images=12)
+    assert set(res) == {"matte", "all"}
+    assert res["all"]["pixels"] == int(ds.mask.sum())
+    # Lambertian blobs with attached shadows only: least squares is close, an untrained net is not.
+    assert res["all"]["least_squares"] < 12 < res["all"]["cnn"]
