@@ -28,7 +28,7 @@ else
   TRAIN_MINUTES=${TRAIN_MINUTES:-6}; DEVICE=${DEVICE:-cuda}; SETS=all,16; EXTRA=()
 fi
 THREADS=${THREADS:-$(nproc)}
-RIG_SIM_ARGS=${RIG_SIM_ARGS:-}   # e.g. "--images 32 --size 32" (rig-sim's defaults otherwise)
+RIG_SIM_ARGS=${RIG_SIM_ARGS:---lights mixed}   # extra rig-sim dataset arguments (images 32, size 32 by default)
 export PYTHONPATH=$HERE${PYTHONPATH:+:$PYTHONPATH}
 T0=$(date +%s)
 stamp() { echo "$1 $(( $(date +%s) - T0 ))s" | tee -a "$OUT/timings.txt"; }
