@@ -64,6 +64,9 @@ pub struct ModelCard {
     /// Validation summary.
     #[serde(default)]
     pub validation: serde_json::Value,
+    /// Any further fields (evaluations and notes), as JSON.
+    #[serde(flatten)]
+    pub extra: serde_json::Map<String, serde_json::Value>,
     /// Hex SHA-256 of the ONNX file.
     pub onnx_sha256: String,
 }
@@ -113,6 +116,13 @@ impl ModelCard {
             )));
         }
         Ok(())
+    }
+
+    /// The card's `evaluation` object (figures the Python side measured), or JSON null.
+    pub fn evaluation(&self) -> &serde_json::Value {
+        self.extra
+            .get("evaluation")
+            .unwrap_or(&serde_json::Value::Null)
     }
 
     /// Whether the card says the weights were never trained (a placeholder).

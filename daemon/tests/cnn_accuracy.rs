@@ -1,0 +1,81 @@
+//! The shipped network's accuracy on the real DiLiGenT ball (least squares and the robust
+//! fit are in `classical_ball.rs`): bounds a little above the measured figures, and agreement
+//! with the figures ONNX Runtime gave the Python side (the model card's `evaluation`).
+
+use std::path::PathBuf;
+use std::sync::OnceLock;
+
+use rig_diligent::folder::read_ground_truth;
+use rig_diligent::{ErrorStats, NormalMap, Stack};
+use rigd::solve::{self, Cnn, CnnOptions, LightSelection};
+
+fn ball_dir() -> PathBuf {
+    PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../shared/data/diligent-ball"
+    ))
+}
+
+fn ball() -> &'static (Stack, NormalMap) {
+    static BALL: OnceLock<(Stack, NormalMap)> = OnceLock::new();
+    BALL.get_or_init(|| {
+        let stack = rig_diligent::read_folder(&ball_dir()).unwrap();
+        let gt = read_ground_truth(&ball_dir()).unwrap().unwrap();
+        (stack, gt)
+    })
+}
+
+fn mean_error(options: CnnOptions, lights: LightSelection) -> f64 {
+    let (stack, gt) = ball();
+    let cnn = Cnn::embedded(options).expect("embedded model").unwrap();
+    let n = solve::reconstruct(&cnn, stack, &lights).unwrap();
+    let e = ErrorStats::compare(&n, gt, &stack.mask).unwrap();
+    eprintln!(
+        "cnn, {lights} lights, subset {:?}: {e:?}",
+        cnn.parts(stack.len())
+    );
+    e.mean_deg
+}
+
+#[test]
+fn the_shipped_network_on_the_ball() {
+    let card = Cnn::embedded(CnnOptions::default())
+        .unwrap()
+        .unwrap()
+        .card()
+        .clone();
+    assert!(!card.is_untrained(), "the shipped model is a placeholder");
+    let e16 = mean_error(CnnOptions::default(), LightSelection::Spread(16));
+    let e96 = mean_error(CnnOptions::default(), LightSelection::All);
+    let subsets = CnnOptions {
+        subset: Some(16),
+        ..CnnOptions::default()
+    };
+    let e96s = mean_error(subsets, LightSelection::All);
+    assert!(e16 < CNN_16_BOUND, "{e16}");
+    assert!(e96 < CNN_96_BOUND, "{e96}");
+    assert!(e96s < CNN_96_SUBSETS_BOUND, "{e96s}");
+
+    // tract and the daemon's preprocessing, crop, order and subsets give what ONNX Runtime
+    // and the Python side gave (the card rounds to 0.001 degrees).
+    let results = &card.evaluation()["diligent_ball"]["results"];
+    for (got, path) in [
+        (e16, ["spread_16", "cnn"]),
+        (e96, ["all_96", "cnn"]),
+        (e96s, ["all_96", "cnn_subsets_16"]),
+    ] {
+        let want = results[path[0]][path[1]]["mean_deg"]
+            .as_f64()
+            .unwrap_or_else(|| panic!("the card has no evaluation {path:?}"));
+        assert!(
+            (got - want).abs() < 0.002,
+            "{path:?}: tract {got}, ONNX Runtime {want}"
+        );
+    }
+}
+
+// Measured 13.837, 18.875 and 14.811 degrees with the cpu-profile weights of 2026-12-14
+// (1502 steps, width 16); least squares gives 4.24 and 4.17 (`classical_ball.rs`).
+const CNN_16_BOUND: f64 = 14.0;
+const CNN_96_BOUND: f64 = 19.1;
+const CNN_96_SUBSETS_BOUND: f64 = 15.0;
