@@ -51,7 +51,12 @@ fn parse_triple(path: &Path, line: usize, fields: &[&str]) -> Result<[f32; 3]> {
 
 /// Reads a file of three numbers per line (`light_directions.txt`, `light_intensities.txt`).
 pub fn read_triples(path: &Path) -> Result<Vec<[f32; 3]>> {
-    let text = read_text(path)?;
+    parse_triples(&read_text(path)?, path)
+}
+
+/// Parses the text of a file of three numbers per line; `path` names it in errors (an
+/// upload's part name, say).
+pub fn parse_triples(text: &str, path: &Path) -> Result<Vec<[f32; 3]>> {
     let mut out = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let fields: Vec<&str> = line.split_whitespace().collect();
@@ -75,7 +80,11 @@ pub fn write_triples(path: &Path, rows: &[[f32; 3]]) -> Result<()> {
 /// Reads `filenames.txt`: one name per line. Names must be plain file names (no folders),
 /// so that a folder cannot point outside itself.
 pub fn read_filenames(path: &Path) -> Result<Vec<String>> {
-    let text = read_text(path)?;
+    parse_filenames(&read_text(path)?, path)
+}
+
+/// Parses the text of a `filenames.txt`; `path` names it in errors.
+pub fn parse_filenames(text: &str, path: &Path) -> Result<Vec<String>> {
     let mut out = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let name = line.trim();

@@ -23,6 +23,17 @@ fn image_error(path: &Path, source: image::ImageError) -> Error {
 /// Reads a frame as H x W x 3 linear values in 0..=1 (grey is replicated into RGB).
 pub fn read_frame(path: &Path) -> Result<Array3<f32>> {
     let img = image::open(path).map_err(|e| image_error(path, e))?;
+    frame_from(img, path)
+}
+
+/// Decodes a PNG frame held in memory, as [`read_frame`]; `path` names it in errors.
+pub fn decode_frame(bytes: &[u8], path: &Path) -> Result<Array3<f32>> {
+    let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Png)
+        .map_err(|e| image_error(path, e))?;
+    frame_from(img, path)
+}
+
+fn frame_from(img: image::DynamicImage, path: &Path) -> Result<Array3<f32>> {
     let rgb = img.into_rgb32f();
     let (w, h) = rgb.dimensions();
     Array3::from_shape_vec((h as usize, w as usize, 3), rgb.into_raw())
@@ -65,6 +76,17 @@ pub fn write_frame16(path: &Path, frame: ArrayView3<f32>) -> Result<()> {
 /// Reads a mask: a pixel is on the object where its first channel is at least half scale.
 pub fn read_mask(path: &Path) -> Result<Array2<bool>> {
     let img = image::open(path).map_err(|e| image_error(path, e))?;
+    mask_from(img, path)
+}
+
+/// Decodes a PNG mask held in memory, as [`read_mask`]; `path` names it in errors.
+pub fn decode_mask(bytes: &[u8], path: &Path) -> Result<Array2<bool>> {
+    let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Png)
+        .map_err(|e| image_error(path, e))?;
+    mask_from(img, path)
+}
+
+fn mask_from(img: image::DynamicImage, path: &Path) -> Result<Array2<bool>> {
     let grey = img.into_luma16();
     let (w, h) = grey.dimensions();
     let data = grey.into_raw().into_iter().map(|v| v >= 32768).collect();
@@ -82,6 +104,32 @@ pub fn write_mask(path: &Path, mask: &Array2<bool>) -> Result<()> {
 /// Writes the usual view of a normal map: RGB = (n + 1) / 2, black outside the mask.
 pub fn write_normal_png(path: &Path, normals: &Array3<f32>, mask: &Array2<bool>) -> Result<()> {
     let (h, w, _) = normals.dim();
+    encode(
+        path,
+        w,
+        h,
+        &normal_view(normals, mask),
+        ExtendedColorType::Rgb8,
+    )
+}
+
+/// The PNG file [`write_normal_png`] writes, in memory (for serving without a file).
+pub fn encode_normal_png(normals: &Array3<f32>, mask: &Array2<bool>) -> Result<Vec<u8>> {
+    let (h, w, _) = normals.dim();
+    let mut out = Vec::new();
+    let enc = PngEncoder::new_with_quality(&mut out, CompressionType::Fast, FilterType::Adaptive);
+    enc.write_image(
+        &normal_view(normals, mask),
+        w as u32,
+        h as u32,
+        ExtendedColorType::Rgb8,
+    )
+    .map_err(|e| image_error(Path::new("normal.png"), e))?;
+    Ok(out)
+}
+
+fn normal_view(normals: &Array3<f32>, mask: &Array2<bool>) -> Vec<u8> {
+    let (h, w, _) = normals.dim();
     let mut bytes = vec![0u8; h * w * 3];
     for ((y, x), &m) in mask.indexed_iter() {
         if !m {
@@ -92,7 +140,7 @@ pub fn write_normal_png(path: &Path, normals: &Array3<f32>, mask: &Array2<bool>)
             bytes[(y * w + x) * 3 + c] = (v.clamp(0.0, 1.0) * 255.0).round() as u8;
         }
     }
-    encode(path, w, h, &bytes, ExtendedColorType::Rgb8)
+    bytes
 }
 
 /// Maps 0..=1 to a perceptually ordered blue-green-yellow-red ramp.
@@ -158,6 +206,29 @@ mod tests {
         let m = Array2::from_shape_fn((4, 6), |(y, x)| (x + y) % 3 == 0);
         write_mask(&p, &m).unwrap();
         assert_eq!(read_mask(&p).unwrap(), m);
+    }
+
+    #[test]
+    fn decoding_from_memory_matches_reading() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("f.png");
+        let f = Array3::from_shape_fn((2, 3, 3), |(y, x, c)| (y + x + c) as f32 / 6.0);
+        write_frame16(&p, f.view()).unwrap();
+        let bytes = std::fs::read(&p).unwrap();
+        assert_eq!(decode_frame(&bytes, &p).unwrap(), read_frame(&p).unwrap());
+        let m = Array2::from_shape_fn((2, 3), |(y, x)| x > y);
+        write_mask(&p, &m).unwrap();
+        assert_eq!(decode_mask(&std::fs::read(&p).unwrap(), &p).unwrap(), m);
+        let n = Array3::from_shape_fn((2, 3, 3), |(_, _, c)| if c == 2 { 1.0 } else { 0.0 });
+        write_normal_png(&p, &n, &m).unwrap();
+        assert_eq!(
+            std::fs::read(&p).unwrap(),
+            encode_normal_png(&n, &m).unwrap()
+        );
+        let e = decode_frame(b"not a png", Path::new("upload/003.png"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("upload/003.png"), "{e}");
     }
 
     #[test]
