@@ -168,6 +168,23 @@ impl Catalog {
         Ok(out)
     }
 
+    /// How many captures are in each state (states with none are left out).
+    pub(crate) fn count_by_state(&self) -> Result<Vec<(CaptureState, u64)>> {
+        let mut stmt = self
+            .conn
+            .prepare_cached("SELECT state, COUNT(*) FROM captures GROUP BY state")?;
+        let rows = stmt.query_map([], |r| Ok((r.get::<_, String>(0)?, r.get::<_, i64>(1)?)))?;
+        let mut out = Vec::new();
+        for r in rows {
+            let (state, n) = r?;
+            // A state this build does not know is skipped rather than failing the count.
+            if let Ok(s) = state.parse() {
+                out.push((s, n.max(0) as u64));
+            }
+        }
+        Ok(out)
+    }
+
     /// One page of a listing.
     pub(crate) fn list(&self, q: &ListQuery) -> Result<Page> {
         let limit = match q.limit {
@@ -273,6 +290,9 @@ mod tests {
         let ids: Vec<_> = p.items.iter().map(|m| m.id.to_string()).collect();
         assert_eq!(ids, ["c6", "c4", "c2"]);
         assert!(p.next.is_none());
+        let mut counts = c.count_by_state().unwrap();
+        counts.sort_by_key(|(s, _)| s.as_str());
+        assert_eq!(counts, [(CaptureState::Queued, 7)]);
         assert!("x.c1".parse::<Cursor>().is_err());
         assert!("12.../x".parse::<Cursor>().is_err());
     }

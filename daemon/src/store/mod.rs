@@ -171,6 +171,11 @@ impl Store {
         self.catalog().list(query)
     }
 
+    /// How many captures are in each state, for metrics (states with none are left out).
+    pub fn count_by_state(&self) -> Result<Vec<(CaptureState, u64)>> {
+        self.catalog().count_by_state()
+    }
+
     /// Writes `meta`: the catalogue row, and the folder's `meta.json` (atomically) if the
     /// capture has a folder. Files `meta.files` names become servable here.
     pub fn save(&self, meta: &CaptureMeta) -> Result<()> {

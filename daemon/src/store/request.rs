@@ -149,6 +149,8 @@ pub enum Trigger {
     },
     /// The robot digital input on the LED controller.
     Input,
+    /// A stack uploaded over HTTP (`POST /v1/reconstructions`), not taken by the rig.
+    Upload,
 }
 
 #[cfg(test)]
