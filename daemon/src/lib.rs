@@ -10,12 +10,17 @@
 //!   reconstructions) and its seams, the `Sequencer` and `Reconstructor` traits.
 //! - [`store`]: capture folders on disk and their SQLite catalogue.
 //! - [`robot`]: the TCP line protocol that robot controllers speak.
+//! - [`http`]: the HTTP API (axum) under `/v1`, its errors, events, metrics and OpenAPI document.
+//! - [`serve`]: `rigd serve` wired together: store, backends, scheduler, HTTP and robot
+//!   servers, shutdown.
 //! - [`config`]: the TOML configuration, with flag and environment overrides.
 
 pub mod capture;
 pub mod cli;
 pub mod config;
+pub mod http;
 pub mod hw;
 pub mod robot;
+pub mod serve;
 pub mod solve;
 pub mod store;

@@ -25,7 +25,7 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Run the daemon: capture and reconstruct over HTTP and the robot line protocol.
-    Serve(serve::Args),
+    Serve(Box<serve::Args>),
     /// Talk to an LED controller at the bench.
     #[command(subcommand)]
     Leds(leds::Command),
@@ -41,7 +41,7 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     init_logging(&cli.log);
     let result = match cli.command {
-        Command::Serve(a) => serve::run(a),
+        Command::Serve(a) => serve::run(*a),
         Command::Leds(c) => leds::run(c),
         Command::Reconstruct(a) => reconstruct::run(a),
         Command::Eval(a) => eval::run(a),

@@ -1,0 +1,136 @@
+//! The layers every request passes: bearer-token check for mutating requests, body size
+//! limits, a JSON body for errors that layers answer bare, request counting.
+
+use axum::body::Body;
+use axum::extract::{MatchedPath, Request, State};
+use axum::http::{HeaderValue, Method, StatusCode, header};
+use axum::middleware::Next;
+use axum::response::{IntoResponse, Response};
+use subtle::ConstantTimeEq;
+
+use super::AppState;
+use super::error::{AppError, error_body};
+
+/// Whether `method` changes something (and so needs the token).
+fn mutating(method: &Method) -> bool {
+    !matches!(*method, Method::GET | Method::HEAD | Method::OPTIONS)
+}
+
+/// With a token configured, every mutating request needs `Authorization: Bearer <token>`.
+/// The comparison takes the same time wherever the tokens differ.
+pub(super) async fn auth(State(st): State<AppState>, req: Request, next: Next) -> Response {
+    let Some(token) = st.options().token.as_deref() else {
+        return next.run(req).await;
+    };
+    if !mutating(req.method()) {
+        return next.run(req).await;
+    }
+    let given = req
+        .headers()
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| {
+            let (scheme, rest) = v.split_once(' ')?;
+            scheme.eq_ignore_ascii_case("bearer").then(|| rest.trim())
+        });
+    match given {
+        None => AppError::Unauthorized(
+            "this request changes the rig's state: send Authorization: Bearer <token>",
+        )
+        .into_response(),
+        Some(g) if bool::from(g.as_bytes().ct_eq(token.as_bytes())) => next.run(req).await,
+        Some(_) => AppError::Unauthorized("the bearer token is wrong").into_response(),
+    }
+}
+
+/// Refuses a body whose declared length passes the route's limit before reading it; bodies
+/// without a length are cut by axum's `DefaultBodyLimit` as they are read.
+pub(super) async fn length_limit(State(limit): State<u64>, req: Request, next: Next) -> Response {
+    let declared = req
+        .headers()
+        .get(header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.parse::<u64>().ok());
+    if let Some(n) = declared
+        && n > limit
+    {
+        return AppError::TooLarge(format!(
+            "the request body is {n} bytes, more than the limit of {limit} bytes"
+        ))
+        .into_response();
+    }
+    next.run(req).await
+}
+
+/// Gives a JSON error body to error responses that have none (answered by a layer or by
+/// axum itself: timeouts, unknown methods, body limits).
+pub(super) async fn json_errors(req: Request, next: Next) -> Response {
+    let resp = next.run(req).await;
+    let status = resp.status();
+    if !(status.is_client_error() || status.is_server_error()) {
+        return resp;
+    }
+    let is_json = resp
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .is_some_and(|v| v.as_bytes().starts_with(b"application/json"));
+    if is_json {
+        return resp;
+    }
+    let (code, message) = match status {
+        StatusCode::REQUEST_TIMEOUT => ("timeout", "the request took too long to answer"),
+        StatusCode::METHOD_NOT_ALLOWED => ("method_not_allowed", "this route has no such method"),
+        StatusCode::PAYLOAD_TOO_LARGE => ("too_large", "the request body is too large"),
+        StatusCode::NOT_FOUND => ("no_route", "no such route"),
+        s if s.is_server_error() => ("internal", "internal error"),
+        _ => ("bad_request", "bad request"),
+    };
+    let (mut parts, _) = resp.into_parts();
+    let body = serde_json::to_vec(&error_body(code, message)).expect("json");
+    parts.headers.insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static("application/json"),
+    );
+    parts.headers.remove(header::CONTENT_LENGTH);
+    Response::from_parts(parts, Body::from(body))
+}
+
+/// Counts answered requests by matched route, method and status.
+pub(super) async fn count(State(st): State<AppState>, req: Request, next: Next) -> Response {
+    let route = req
+        .extensions()
+        .get::<MatchedPath>()
+        .map(|m| m.as_str().to_owned())
+        .unwrap_or_else(|| "unmatched".to_owned());
+    let method = req.method().as_str().to_owned();
+    let resp = next.run(req).await;
+    st.metrics()
+        .http_request(&route, &method, resp.status().as_u16());
+    resp
+}
+
+/// The fallback: no route has this path.
+pub(super) async fn no_route(req: Request) -> AppError {
+    AppError::not_found(
+        "no_route",
+        format!(
+            "no route {} {} (see /v1/openapi.json)",
+            req.method(),
+            req.uri().path()
+        ),
+    )
+}
+
+/// The method fallback: the path exists, the method does not.
+pub(super) async fn no_method(req: Request) -> Response {
+    let message = format!(
+        "{} is not allowed on {} (see /v1/openapi.json)",
+        req.method(),
+        req.uri().path()
+    );
+    (
+        StatusCode::METHOD_NOT_ALLOWED,
+        axum::Json(error_body("method_not_allowed", &message)),
+    )
+        .into_response()
+}

@@ -1,0 +1,186 @@
+//! The HTTP API (axum), versioned under `/v1` and described by the OpenAPI document it
+//! serves at `/v1/openapi.json`.
+//!
+//! ```text
+//! POST   /v1/captures                        queue a capture          202 + Location
+//! GET    /v1/captures                        list (tag, since, state, limit, cursor)
+//! GET    /v1/captures/{id}                   state, timings, quality, links
+//! DELETE /v1/captures/{id}                   cancel if running, then delete
+//! GET    /v1/captures/{id}/normal.npy|.png|.exr, mask.png, meta.json, frames/{k}.png
+//! GET    /v1/captures/{id}/ground-truth/normal.npy       simulated captures only
+//! GET    /v1/captures/{id}/archive.tar       the DiLiGenT folder, streamed
+//! POST   /v1/reconstructions                 upload a stack, get a normal map
+//! GET    /v1/events                          server-sent events
+//! GET    /v1/rig, /v1/openapi.json, /healthz, /readyz, /metrics
+//! ```
+//!
+//! Every error is `{"error":{"code","message"}}` ([`AppError`]). With a token configured,
+//! every request that is not GET or HEAD needs `Authorization: Bearer <token>`.
+//!
+//! # Layout
+//! - [`error`]: [`AppError`], the one error type, and its JSON body.
+//! - [`routes`]: the router, its route table and its layers (trace, timeout, auth, limits).
+//! - `middleware`: auth, size limits, JSON bodies for bare errors, request metrics.
+//! - `captures`: POST, GET, list and DELETE of captures, and their JSON views.
+//! - `files`: a capture's files (normal map as npy/png/exr, frames, mask, meta, ground truth).
+//! - `archive`: the capture folder as a streamed tar.
+//! - `upload`: `POST /v1/reconstructions`, multipart stack in, normal map out.
+//! - `events`: the server-sent event stream.
+//! - [`rig`]: [`RigInfo`], what `/v1/rig` and `/readyz` ask of the backends; health.
+//! - [`metrics`]: [`Metrics`], Prometheus text format.
+//! - [`openapi`]: the OpenAPI 3 document.
+
+mod archive;
+mod captures;
+pub mod error;
+mod events;
+mod files;
+pub mod metrics;
+mod middleware;
+pub mod openapi;
+pub mod rig;
+pub mod routes;
+mod upload;
+
+use std::future::Future;
+use std::sync::Arc;
+use std::time::Duration;
+
+use tokio::net::TcpListener;
+use tokio_util::sync::CancellationToken;
+
+pub use error::AppError;
+pub use metrics::Metrics;
+pub use rig::{Component, RigDescription, RigInfo, StaticRig};
+pub use routes::app;
+
+use crate::capture::Scheduler;
+
+/// Limits and policies of the HTTP layer.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct HttpOptions {
+    /// Bearer token for every mutating request; none means no authentication.
+    pub token: Option<String>,
+    /// Largest body of any request but uploads.
+    pub max_request_bytes: u64,
+    /// Largest body of `POST /v1/reconstructions`.
+    pub max_upload_bytes: u64,
+    /// Longest a request may take to be answered (the body of a streamed answer, such as
+    /// events or an archive, is not counted); answered `408` with code `timeout`.
+    pub request_timeout: Duration,
+    /// How often an idle event stream gets a keep-alive comment.
+    pub keep_alive: Duration,
+}
+
+impl Default for HttpOptions {
+    fn default() -> Self {
+        HttpOptions {
+            token: None,
+            max_request_bytes: 1 << 20,
+            max_upload_bytes: 256 << 20,
+            request_timeout: Duration::from_secs(300),
+            keep_alive: Duration::from_secs(15),
+        }
+    }
+}
+
+impl HttpOptions {
+    /// The options the configuration sets; the rest default.
+    pub fn from_config(config: &crate::config::Config) -> HttpOptions {
+        HttpOptions {
+            token: config.token.clone(),
+            max_request_bytes: config.max_request_bytes,
+            max_upload_bytes: config.max_upload_bytes,
+            ..HttpOptions::default()
+        }
+    }
+}
+
+/// What every handler sees. Cheap to clone.
+#[derive(Clone)]
+pub struct AppState {
+    inner: Arc<Inner>,
+}
+
+struct Inner {
+    scheduler: Scheduler,
+    rig: Arc<dyn RigInfo>,
+    options: HttpOptions,
+    metrics: Arc<Metrics>,
+    stopping: CancellationToken,
+}
+
+impl std::fmt::Debug for AppState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("AppState")
+            .field("scheduler", &self.inner.scheduler)
+            .field("options", &self.inner.options)
+            .finish()
+    }
+}
+
+impl AppState {
+    /// State over `scheduler` (and its store and solvers) and the rig's description. Starts
+    /// the task that follows the scheduler's events for the metrics, so call it inside a
+    /// Tokio runtime.
+    pub fn new(scheduler: Scheduler, rig: Arc<dyn RigInfo>, options: HttpOptions) -> AppState {
+        let stopping = CancellationToken::new();
+        let metrics = Arc::new(Metrics::new());
+        metrics::follow(metrics.clone(), &scheduler, stopping.clone());
+        AppState {
+            inner: Arc::new(Inner {
+                scheduler,
+                rig,
+                options,
+                metrics,
+                stopping,
+            }),
+        }
+    }
+
+    /// The scheduler.
+    pub fn scheduler(&self) -> &Scheduler {
+        &self.inner.scheduler
+    }
+
+    /// The rig's description and readiness.
+    pub fn rig(&self) -> &Arc<dyn RigInfo> {
+        &self.inner.rig
+    }
+
+    /// The options.
+    pub fn options(&self) -> &HttpOptions {
+        &self.inner.options
+    }
+
+    /// The metrics.
+    pub fn metrics(&self) -> &Arc<Metrics> {
+        &self.inner.metrics
+    }
+
+    /// Fires when the server starts to stop: event streams end, `/readyz` says no.
+    pub fn stopping(&self) -> &CancellationToken {
+        &self.inner.stopping
+    }
+}
+
+/// Serves the API on `listener` until `shutdown` completes; then stops accepting, ends the
+/// event streams, and returns once the requests in flight are answered (each is bounded
+/// by [`HttpOptions::request_timeout`]).
+pub async fn run(
+    listener: TcpListener,
+    state: AppState,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> std::io::Result<()> {
+    if let Ok(addr) = listener.local_addr() {
+        tracing::info!(%addr, "HTTP API listening");
+    }
+    let stopping = state.stopping().clone();
+    let router = app(state);
+    axum::serve(listener, router)
+        .with_graceful_shutdown(async move {
+            shutdown.await;
+            stopping.cancel();
+        })
+        .await
+}

@@ -1,0 +1,327 @@
+//! The OpenAPI 3.1 document of the API, served at `GET /v1/openapi.json`. A test checks
+//! that its paths and methods are exactly the router's ([`super::routes::routes`]).
+
+use axum::Json;
+use serde_json::{Map, Value, json};
+
+fn error_ref() -> Value {
+    json!({ "application/json": { "schema": { "$ref": "#/components/schemas/Error" } } })
+}
+
+/// Error answers named by status.
+fn errors(statuses: &[u16]) -> Map<String, Value> {
+    let mut m = Map::new();
+    for s in statuses {
+        let description = match s {
+            400 => {
+                "Malformed request (invalid_id, invalid_json, invalid_query, invalid_path, malformed_upload)."
+            }
+            401 => "A token is configured and the request has none or a wrong one (unauthorized).",
+            404 => "No such capture or file (not_found, no_such_file).",
+            406 => "No acceptable answer format (not_acceptable).",
+            409 => "The capture is not finished yet (not_ready).",
+            413 => "The body is larger than the configured limit (too_large).",
+            415 => "The body is not of the expected media type (unsupported_media_type).",
+            422 => "The request or stack cannot be used (invalid_request, invalid_stack).",
+            429 => "The capture queue is full (busy); Retry-After says when to try again.",
+            500 => "The solver or the daemon failed (reconstruction_failed, internal).",
+            503 => "The daemon is stopping or the rig is not ready (shutting_down, not_ready).",
+            _ => "Error.",
+        };
+        let mut r = json!({ "description": description, "content": error_ref() });
+        if *s == 429 {
+            r["headers"] = json!({ "Retry-After": {
+                "description": "Seconds until the queue likely has room.",
+                "schema": { "type": "integer", "minimum": 1 } } });
+        }
+        m.insert(s.to_string(), r);
+    }
+    m
+}
+
+fn id_param() -> Value {
+    json!({ "name": "id", "in": "path", "required": true,
+            "description": "Capture id: 1-64 of A-Z a-z 0-9 - _, starting with a letter or digit.",
+            "schema": { "type": "string", "pattern": "^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$" } })
+}
+
+fn binary(media: &str, description: &str) -> Value {
+    json!({ "200": { "description": description,
+                     "content": { media: { "schema": { "type": "string", "contentEncoding": "binary" } } } } })
+}
+
+fn op(summary: &str, mut responses: Map<String, Value>, extra: &[u16]) -> Value {
+    responses.extend(errors(extra));
+    json!({ "summary": summary, "responses": responses })
+}
+
+fn ok(description: &str, schema: Value) -> Map<String, Value> {
+    let v = json!({ "200": { "description": description,
+                             "content": { "application/json": { "schema": schema } } } });
+    v.as_object().cloned().unwrap_or_default()
+}
+
+fn file_op(summary: &str, media: &str) -> Value {
+    let mut o = op(
+        summary,
+        binary(media, summary)
+            .as_object()
+            .cloned()
+            .unwrap_or_default(),
+        &[400, 404, 409],
+    );
+    o["parameters"] = json!([id_param()]);
+    o
+}
+
+fn secured(mut o: Value) -> Value {
+    o["security"] = json!([{ "bearer": [] }, {}]);
+    o
+}
+
+/// The document.
+pub fn document() -> Value {
+    let capture = json!({ "$ref": "#/components/schemas/Capture" });
+    let mut paths = Map::new();
+
+    let mut create = op(
+        "Queue a capture: a dark frame, then one frame per LED, then the normal map.",
+        json!({ "202": { "description": "Queued; Location names the capture.",
+                         "headers": { "Location": { "schema": { "type": "string" } } },
+                         "content": { "application/json": { "schema": capture } } } })
+        .as_object()
+        .cloned()
+        .unwrap_or_default(),
+        &[400, 401, 413, 415, 422, 429, 503],
+    );
+    create["requestBody"] = json!({ "required": false, "content": { "application/json": {
+        "schema": { "$ref": "#/components/schemas/CaptureRequest" } } } });
+    let mut list = op(
+        "List captures, newest first, a page at a time.",
+        ok(
+            "A page; links.next (and a Link header) point at the next.",
+            json!({ "$ref": "#/components/schemas/CapturePage" }),
+        ),
+        &[400],
+    );
+    list["parameters"] = json!([
+        { "name": "tag", "in": "query", "schema": { "type": "string" } },
+        { "name": "since", "in": "query", "description": "RFC 3339 UTC time; captures created at or after it.",
+          "schema": { "type": "string", "format": "date-time" } },
+        { "name": "state", "in": "query", "schema": { "$ref": "#/components/schemas/State" } },
+        { "name": "limit", "in": "query", "schema": { "type": "integer", "minimum": 1, "maximum": 1000, "default": 50 } },
+        { "name": "cursor", "in": "query", "description": "From the previous page's next.",
+          "schema": { "type": "string" } }
+    ]);
+    paths.insert(
+        "/v1/captures".into(),
+        json!({ "post": secured(create), "get": list }),
+    );
+
+    let mut show = op(
+        "A capture: state, timings, quality figures, links.",
+        ok("The capture.", capture.clone()),
+        &[400, 404],
+    );
+    show["parameters"] = json!([id_param()]);
+    let mut del = op(
+        "Cancel the capture if it is not finished, then delete it and its files.",
+        json!({ "204": { "description": "Deleted." } })
+            .as_object()
+            .cloned()
+            .unwrap_or_default(),
+        &[400, 401, 404],
+    );
+    del["parameters"] = json!([id_param()]);
+    paths.insert(
+        "/v1/captures/{id}".into(),
+        json!({ "get": show, "delete": secured(del) }),
+    );
+
+    for (path, summary, media) in [
+        (
+            "/v1/captures/{id}/normal.npy",
+            "The normal map: float32 H x W x 3 .npy, x right, y up, z toward the camera.",
+            "application/x-npy",
+        ),
+        (
+            "/v1/captures/{id}/normal.png",
+            "An 8-bit view of the normal map, RGB = (n + 1) / 2.",
+            "image/png",
+        ),
+        (
+            "/v1/captures/{id}/normal.exr",
+            "The normal map as float32 OpenEXR, R G B = x y z.",
+            "image/x-exr",
+        ),
+        (
+            "/v1/captures/{id}/mask.png",
+            "The object mask, 255 on the object.",
+            "image/png",
+        ),
+        (
+            "/v1/captures/{id}/meta.json",
+            "The capture's meta.json as stored.",
+            "application/json",
+        ),
+        (
+            "/v1/captures/{id}/ground-truth/normal.npy",
+            "The true normals of a simulated capture (never a result).",
+            "application/x-npy",
+        ),
+        (
+            "/v1/captures/{id}/archive.tar",
+            "The capture's DiLiGenT folder as a ustar archive, streamed.",
+            "application/x-tar",
+        ),
+    ] {
+        paths.insert(path.into(), json!({ "get": file_op(summary, media) }));
+    }
+    let mut frame = file_op(
+        "Frame k as stored (16-bit PNG): 0.png is the dark frame, 1.png to q.png the lit frames in filenames.txt order.",
+        "image/png",
+    );
+    frame["parameters"] = json!([id_param(), { "name": "frame", "in": "path", "required": true,
+        "description": "k.png, k a number", "schema": { "type": "string", "pattern": "^[0-9]+\\.png$" } }]);
+    paths.insert(
+        "/v1/captures/{id}/frames/{frame}".into(),
+        json!({ "get": frame }),
+    );
+
+    let mut upload = op(
+        "Reconstruct an uploaded stack (multipart/form-data).",
+        json!({
+            "200": { "description": "The normal map (format npy or png).",
+                     "content": { "application/x-npy": { "schema": { "type": "string", "contentEncoding": "binary" } },
+                                  "image/png": { "schema": { "type": "string", "contentEncoding": "binary" } } } },
+            "201": { "description": "format=json: the upload is kept as a capture.",
+                     "headers": { "Location": { "schema": { "type": "string" } } },
+                     "content": { "application/json": { "schema": capture.clone() } } }
+        }).as_object().cloned().unwrap_or_default(),
+        &[400, 401, 406, 413, 415, 422, 500, 503],
+    );
+    upload["parameters"] = json!([
+        { "name": "format", "in": "query", "schema": { "type": "string", "enum": ["npy", "png", "json"] },
+          "description": "Else chosen by Accept; npy by default." },
+        { "name": "solver", "in": "query", "schema": { "type": "string" } }
+    ]);
+    upload["requestBody"] = json!({ "required": true, "content": { "multipart/form-data": { "schema": {
+        "type": "object", "required": ["frames", "light_directions.txt", "light_intensities.txt"],
+        "properties": {
+            "frames": { "type": "array", "items": { "type": "string", "contentEncoding": "binary" },
+                        "description": "PNG frames in order; the file names name them." },
+            "light_directions.txt": { "type": "string", "contentEncoding": "binary" },
+            "light_intensities.txt": { "type": "string", "contentEncoding": "binary" },
+            "filenames.txt": { "type": "string", "contentEncoding": "binary" },
+            "mask.png": { "type": "string", "contentEncoding": "binary" },
+            "dark.png": { "type": "string", "contentEncoding": "binary" },
+            "solver": { "type": "string" },
+            "tag": { "type": "string" } } } } } });
+    paths.insert(
+        "/v1/reconstructions".into(),
+        json!({ "post": secured(upload) }),
+    );
+
+    let mut events = op(
+        "Server-sent events: state changes, frames, deletions; lagged when this stream missed some.",
+        json!({ "200": { "description": "An event stream; each event's name is its type.",
+                         "content": { "text/event-stream": { "schema": { "$ref": "#/components/schemas/Event" } } } } })
+        .as_object().cloned().unwrap_or_default(),
+        &[400],
+    );
+    events["parameters"] = json!([{ "name": "capture", "in": "query", "description": "Only this capture's events.",
+                                    "schema": { "type": "string" } }]);
+    paths.insert("/v1/events".into(), json!({ "get": events }));
+
+    paths.insert(
+        "/v1/rig".into(),
+        json!({ "get": op(
+        "The LED controller, camera, model, solvers, versions and queue.",
+        ok("The rig.", json!({ "type": "object" })), &[]) }),
+    );
+    paths.insert(
+        "/v1/openapi.json".into(),
+        json!({ "get": op(
+        "This document.", ok("OpenAPI 3.1.", json!({ "type": "object" })), &[]) }),
+    );
+    paths.insert(
+        "/healthz".into(),
+        json!({ "get": op(
+        "Liveness: the process serves.", ok("Up.", json!({ "type": "object" })), &[]) }),
+    );
+    paths.insert(
+        "/readyz".into(),
+        json!({ "get": op(
+        "Readiness: the rig and the model are up and the daemon is not stopping.",
+        ok("Ready.", json!({ "type": "object" })), &[503]) }),
+    );
+    paths.insert(
+        "/metrics".into(),
+        json!({ "get": op(
+        "Prometheus metrics (text format 0.0.4).",
+        binary("text/plain", "Metrics.").as_object().cloned().unwrap_or_default(), &[]) }),
+    );
+
+    json!({
+        "openapi": "3.1.0",
+        "info": {
+            "title": "rigd",
+            "version": env!("CARGO_PKG_VERSION"),
+            "description": "The photometric-stereo rig: captures, normal maps, uploads, events. \
+                            Every error is {\"error\":{\"code\",\"message\"}} with a stable code."
+        },
+        "paths": paths,
+        "components": {
+            "securitySchemes": { "bearer": { "type": "http", "scheme": "bearer",
+                "description": "Needed by every POST and DELETE when rigd has a token configured." } },
+            "schemas": {
+                "Error": { "type": "object", "required": ["error"], "properties": { "error": {
+                    "type": "object", "required": ["code", "message"], "properties": {
+                        "code": { "type": "string" }, "message": { "type": "string" } } } } },
+                "State": { "type": "string",
+                           "enum": ["queued", "capturing", "captured", "reconstructing", "done", "failed"] },
+                "CaptureRequest": { "type": "object", "additionalProperties": false, "properties": {
+                    "lights": { "type": "array", "items": { "type": "integer", "minimum": 0 },
+                                "description": "LEDs in order; all when left out." },
+                    "exposure_us": { "type": "integer", "minimum": 1, "maximum": 10000000 },
+                    "pose": { "type": "object", "required": ["position", "orientation"], "properties": {
+                        "position": { "type": "array", "items": { "type": "number" }, "minItems": 3, "maxItems": 3 },
+                        "orientation": { "type": "array", "items": { "type": "number" }, "minItems": 4, "maxItems": 4,
+                                         "description": "qx qy qz qw, unit length" } } },
+                    "tag": { "type": "string", "pattern": "^[A-Za-z0-9._-]{1,64}$" },
+                    "solver": { "type": "string" },
+                    "reconstruct": { "type": "boolean", "default": true } } },
+                "Capture": { "type": "object", "description": "The capture's meta.json with links.",
+                    "required": ["id", "state", "timings", "links"], "properties": {
+                        "id": { "type": "string" },
+                        "state": { "$ref": "#/components/schemas/State" },
+                        "tag": { "type": "string" },
+                        "request": { "$ref": "#/components/schemas/CaptureRequest" },
+                        "trigger": { "type": "object" },
+                        "error": { "type": "object", "properties": {
+                            "kind": { "type": "string", "enum": ["cancelled", "timeout", "sequencer",
+                                      "reconstruction", "storage", "interrupted"] },
+                            "message": { "type": "string" } } },
+                        "timings": { "type": "object" },
+                        "quality": { "type": "object" },
+                        "versions": { "type": "object" },
+                        "files": { "type": "array", "items": { "type": "string" } },
+                        "links": { "type": "object", "additionalProperties": { "type": "string" } } } },
+                "CapturePage": { "type": "object", "required": ["items"], "properties": {
+                    "items": { "type": "array", "items": { "$ref": "#/components/schemas/Capture" } },
+                    "next": { "type": ["string", "null"] },
+                    "links": { "type": "object" } } },
+                "Event": { "type": "object", "required": ["type"], "properties": {
+                    "type": { "type": "string", "enum": ["state", "frame", "deleted", "lagged"] },
+                    "id": { "type": "string" }, "state": { "$ref": "#/components/schemas/State" },
+                    "index": { "type": "integer" }, "total": { "type": "integer" },
+                    "led": { "type": "integer" }, "missed": { "type": "integer" } } }
+            }
+        }
+    })
+}
+
+/// `GET /v1/openapi.json`.
+pub(super) async fn serve() -> Json<Value> {
+    Json(document())
+}

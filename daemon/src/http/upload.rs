@@ -1,0 +1,378 @@
+//! `POST /v1/reconstructions`: a photometric-stereo stack uploaded as `multipart/form-data`,
+//! reconstructed on the capture workers; the normal map comes back.
+//!
+//! # Format
+//! Parts (a part's name is its form field name):
+//! ```text
+//! frames                 one part per frame, a PNG (8- or 16-bit, grey or RGB), in order;
+//!                        the part's file name names the frame (001.png, ...)
+//! light_directions.txt   x y z per frame, toward the light (DiLiGenT's file)
+//! light_intensities.txt  r g b per frame
+//! filenames.txt          optional: the frames' order by file name (else upload order)
+//! mask.png               optional: 255 on the object (else every pixel)
+//! dark.png               optional: a frame with every light off, subtracted first
+//! solver                 optional text: a solver name (GET /v1/rig lists them)
+//! tag                    optional text: the tag of the stored capture (format=json)
+//! ```
+//! The answer is chosen by `?format=` or else `Accept`: `npy` (`application/x-npy`, the
+//! default), `png` (`image/png`, the 8-bit view), or `json` (`application/json`): the stack
+//! and its normal map are then kept as a capture (trigger `upload`) and the answer is 201
+//! with that capture's JSON and links. Nothing is kept before the whole upload has been
+//! read and checked, so a cut-off or malformed upload is a 4xx and changes nothing.
+
+use std::path::Path;
+use std::time::Instant;
+
+use axum::Json;
+use axum::extract::multipart::{Multipart, MultipartRejection};
+use axum::extract::rejection::QueryRejection;
+use axum::extract::{Query, State};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use bytes::Bytes;
+use ndarray::Array2;
+use ndarray_npy::WriteNpyExt;
+use rig_diligent::{NormalMap, Stack, lightfile, png};
+use serde::Deserialize;
+
+use super::captures::{CaptureView, capture_url};
+use super::error::blocking;
+use super::files::{NPY, attach};
+use super::{AppError, AppState};
+use crate::capture::Reconstruction;
+use crate::store::{
+    CaptureRequest, CaptureState, Failure, FailureKind, Quality, Timestamp, Trigger, validate_tag,
+};
+
+/// Most frames one upload may hold.
+pub const MAX_UPLOAD_FRAMES: usize = 1024;
+
+/// The query of `POST /v1/reconstructions`.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct UploadParams {
+    /// `npy`, `png` or `json`.
+    format: Option<String>,
+    /// A solver name (the `solver` part wins).
+    solver: Option<String>,
+}
+
+/// What the client gets back.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Format {
+    Npy,
+    Png,
+    Json,
+}
+
+fn format_of(params: &UploadParams, headers: &HeaderMap) -> Result<Format, AppError> {
+    if let Some(f) = &params.format {
+        return match f.as_str() {
+            "npy" => Ok(Format::Npy),
+            "png" => Ok(Format::Png),
+            "json" => Ok(Format::Json),
+            _ => Err(AppError::bad_request(
+                "invalid_query",
+                format!("format: {f:?} is not npy, png or json"),
+            )),
+        };
+    }
+    let Some(accept) = headers.get(header::ACCEPT).and_then(|v| v.to_str().ok()) else {
+        return Ok(Format::Npy);
+    };
+    for media in accept.split(',') {
+        let m = media.split(';').next().unwrap_or("").trim();
+        match m {
+            "application/x-npy" | "application/octet-stream" | "*/*" | "application/*" => {
+                return Ok(Format::Npy);
+            }
+            "image/png" | "image/*" => return Ok(Format::Png),
+            "application/json" => return Ok(Format::Json),
+            _ => {}
+        }
+    }
+    Err(AppError::NotAcceptable(format!(
+        "cannot answer {accept:?}: the normal map comes as application/x-npy, image/png or application/json"
+    )))
+}
+
+/// The parts of an upload, read but not yet decoded.
+#[derive(Default)]
+struct Parts {
+    frames: Vec<(String, Bytes)>,
+    directions: Option<Bytes>,
+    intensities: Option<Bytes>,
+    filenames: Option<Bytes>,
+    mask: Option<Bytes>,
+    dark: Option<Bytes>,
+    solver: Option<String>,
+    tag: Option<String>,
+}
+
+fn bad(message: impl Into<String>) -> AppError {
+    AppError::bad_request("malformed_upload", message)
+}
+
+fn invalid(message: impl Into<String>) -> AppError {
+    AppError::Unprocessable {
+        code: "invalid_stack",
+        message: message.into(),
+    }
+}
+
+fn text(name: &str, b: &Bytes) -> Result<String, AppError> {
+    String::from_utf8(b.to_vec()).map_err(|_| bad(format!("part {name} is not UTF-8 text")))
+}
+
+/// A frame's name: its file name if that is a plain `.png` name, else `NNN.png`.
+fn frame_name(file_name: Option<&str>, k: usize) -> String {
+    match file_name {
+        Some(n)
+            if n.ends_with(".png")
+                && n.len() <= 128
+                && !n.starts_with('.')
+                && !n.contains(['/', '\\', '\0']) =>
+        {
+            n.to_owned()
+        }
+        _ => format!("{:03}.png", k + 1),
+    }
+}
+
+async fn read_parts(mut mp: Multipart) -> Result<Parts, AppError> {
+    let mut p = Parts::default();
+    while let Some(field) = mp.next_field().await? {
+        let name = field.name().unwrap_or("").to_owned();
+        let file_name = field.file_name().map(str::to_owned);
+        let data = field.bytes().await?;
+        let once = |slot: &mut Option<Bytes>, data: Bytes| {
+            if slot.replace(data).is_some() {
+                Err(bad(format!("part {name} was sent twice")))
+            } else {
+                Ok(())
+            }
+        };
+        match name.as_str() {
+            "frames" | "frame" | "frames[]" => {
+                if p.frames.len() == MAX_UPLOAD_FRAMES {
+                    return Err(bad(format!("more than {MAX_UPLOAD_FRAMES} frames")));
+                }
+                let n = frame_name(file_name.as_deref(), p.frames.len());
+                if p.frames.iter().any(|(m, _)| *m == n) {
+                    return Err(bad(format!("two frames are named {n}")));
+                }
+                p.frames.push((n, data));
+            }
+            "light_directions.txt" | "light_directions" => once(&mut p.directions, data)?,
+            "light_intensities.txt" | "light_intensities" => once(&mut p.intensities, data)?,
+            "filenames.txt" | "filenames" => once(&mut p.filenames, data)?,
+            "mask.png" | "mask" => once(&mut p.mask, data)?,
+            "dark.png" | "dark" => once(&mut p.dark, data)?,
+            "solver" => p.solver = Some(text(&name, &data)?.trim().to_owned()),
+            "tag" => p.tag = Some(text(&name, &data)?.trim().to_owned()),
+            other => {
+                return Err(bad(format!(
+                    "unknown part {:?} (expected frames, light_directions.txt, \
+                     light_intensities.txt, filenames.txt, mask.png, dark.png, solver, tag)",
+                    other.chars().take(64).collect::<String>()
+                )));
+            }
+        }
+    }
+    if p.frames.is_empty() {
+        return Err(bad("the upload has no frames (parts named frames)"));
+    }
+    Ok(p)
+}
+
+/// Decodes and checks the parts into a stack (blocking: PNG decoding).
+fn decode(p: Parts) -> Result<Stack, AppError> {
+    let need = |b: &Option<Bytes>, name: &str| {
+        b.clone()
+            .ok_or_else(|| bad(format!("the upload has no {name}")))
+    };
+    let dirs = need(&p.directions, "light_directions.txt")?;
+    let ints = need(&p.intensities, "light_intensities.txt")?;
+    let e = |e: rig_diligent::Error| invalid(e.to_string());
+    let lights = lightfile::parse_triples(
+        &text("light_directions.txt", &dirs)?,
+        Path::new("light_directions.txt"),
+    )
+    .map_err(e)?;
+    let intensities = lightfile::parse_triples(
+        &text("light_intensities.txt", &ints)?,
+        Path::new("light_intensities.txt"),
+    )
+    .map_err(e)?;
+    let mut frames = p.frames;
+    if let Some(f) = &p.filenames {
+        let order =
+            lightfile::parse_filenames(&text("filenames.txt", f)?, Path::new("filenames.txt"))
+                .map_err(e)?;
+        let mut sorted = Vec::with_capacity(order.len());
+        for n in &order {
+            let k = frames.iter().position(|(m, _)| m == n).ok_or_else(|| {
+                invalid(format!("filenames.txt lists {n}, which was not uploaded"))
+            })?;
+            sorted.push(frames.swap_remove(k));
+        }
+        if let Some((n, _)) = frames.first() {
+            return Err(invalid(format!(
+                "frame {n} was uploaded but filenames.txt does not list it"
+            )));
+        }
+        frames = sorted;
+    }
+    let mut names = Vec::with_capacity(frames.len());
+    let mut images = Vec::with_capacity(frames.len());
+    for (n, b) in frames {
+        images.push(png::decode_frame(&b, Path::new(&n)).map_err(e)?);
+        names.push(n);
+    }
+    let (h, w, _) = images[0].dim();
+    let mask = match &p.mask {
+        Some(b) => png::decode_mask(b, Path::new("mask.png")).map_err(e)?,
+        None => Array2::from_elem((h, w), true),
+    };
+    let dark = match &p.dark {
+        Some(b) => Some(png::decode_frame(b, Path::new("dark.png")).map_err(e)?),
+        None => None,
+    };
+    let mut stack = Stack {
+        names,
+        frames: images,
+        lights,
+        intensities,
+        mask,
+        dark,
+    };
+    stack.validate().map_err(e)?;
+    if stack.mask_pixels() == 0 {
+        return Err(invalid("the mask has no object pixels"));
+    }
+    Ok(stack)
+}
+
+fn npy_bytes(n: &NormalMap) -> Result<Vec<u8>, AppError> {
+    let mut out = Vec::new();
+    n.write_npy(&mut out).map_err(AppError::internal)?;
+    Ok(out)
+}
+
+/// `POST /v1/reconstructions`.
+pub(super) async fn reconstruct(
+    State(st): State<AppState>,
+    params: Result<Query<UploadParams>, QueryRejection>,
+    headers: HeaderMap,
+    mp: Result<Multipart, MultipartRejection>,
+) -> Result<Response, AppError> {
+    let Query(params) = params?;
+    let format = format_of(&params, &headers)?;
+    let mp = mp.map_err(|e| {
+        AppError::UnsupportedMediaType(format!(
+            "{} (send the stack as multipart/form-data)",
+            e.body_text()
+        ))
+    })?;
+    let mut parts = read_parts(mp).await?;
+    let solver = parts
+        .solver
+        .take()
+        .filter(|s| !s.is_empty())
+        .or(params.solver);
+    if let Some(s) = &solver {
+        let known = st.scheduler().reconstructor().solvers();
+        if !known.contains(s) {
+            return Err(AppError::Unprocessable {
+                code: "invalid_request",
+                message: format!("solver: unknown solver {s:?} (known: {})", known.join(", ")),
+            });
+        }
+    }
+    let tag = parts.tag.take().filter(|t| !t.is_empty());
+    if let Some(t) = &tag {
+        validate_tag(t).map_err(|m| AppError::bad_request("malformed_upload", m))?;
+    }
+    let stack = blocking(move || decode(parts)).await?;
+    let t = Instant::now();
+    let r = st
+        .scheduler()
+        .reconstruct(stack.clone(), solver.clone())
+        .await?;
+    let took = t.elapsed();
+    st.metrics()
+        .reconstruction_took("upload", took.as_secs_f64());
+    match format {
+        Format::Npy => {
+            let bytes = blocking(move || npy_bytes(&r.normals)).await?;
+            let mut resp = bytes.into_response();
+            resp.headers_mut()
+                .insert(header::CONTENT_TYPE, HeaderValue::from_static(NPY));
+            attach(resp.headers_mut(), "normal.npy");
+            Ok(resp)
+        }
+        Format::Png => {
+            let mask = stack.mask.clone();
+            let bytes = blocking(move || {
+                png::encode_normal_png(&r.normals, &mask).map_err(AppError::internal)
+            })
+            .await?;
+            let mut resp = bytes.into_response();
+            resp.headers_mut()
+                .insert(header::CONTENT_TYPE, HeaderValue::from_static("image/png"));
+            attach(resp.headers_mut(), "normal.png");
+            Ok(resp)
+        }
+        Format::Json => keep(st, stack, r, solver, tag, took.as_millis() as u64).await,
+    }
+}
+
+/// Stores an uploaded stack and its normal map as a finished capture.
+async fn keep(
+    st: AppState,
+    stack: Stack,
+    r: Reconstruction,
+    solver: Option<String>,
+    tag: Option<String>,
+    reconstruct_ms: u64,
+) -> Result<Response, AppError> {
+    let store = st.scheduler().store().clone();
+    let meta = blocking(move || {
+        let request = CaptureRequest {
+            tag,
+            solver,
+            ..CaptureRequest::default()
+        };
+        let mut meta = store.create(request, Trigger::Upload)?;
+        let written = (|| {
+            store.write_stack(&mut meta, &stack, None)?;
+            store.write_outputs(&mut meta, &r.normals, &stack.mask)?;
+            meta.quality = Quality {
+                object_pixels: Some(stack.mask_pixels() as u64),
+                solver: r.figures.clone(),
+                ..Quality::default()
+            };
+            meta.versions.extend(r.versions.clone());
+            meta.timings.reconstruct_ms = Some(reconstruct_ms);
+            meta.state = CaptureState::Done;
+            meta.timings.finished = Some(Timestamp::now());
+            store.save(&meta)
+        })();
+        if let Err(e) = written {
+            meta.fail(Failure::new(
+                FailureKind::Storage,
+                format!("storing the upload: {e}"),
+            ));
+            let _ = store.save(&meta);
+            return Err(AppError::from(e));
+        }
+        Ok(meta)
+    })
+    .await?;
+    let mut resp = (StatusCode::CREATED, Json(CaptureView::new(&meta))).into_response();
+    resp.headers_mut().insert(
+        header::LOCATION,
+        HeaderValue::from_str(&capture_url(&meta.id)).map_err(AppError::internal)?,
+    );
+    Ok(resp)
+}

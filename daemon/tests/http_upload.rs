@@ -1,0 +1,279 @@
+//! `POST /v1/reconstructions`: uploads of the fake sphere in each answer format, and
+//! malformed or cut-off uploads, which get a clear 4xx and leave nothing behind.
+
+mod http_support;
+
+use axum::body::Body;
+use axum::http::{Request, StatusCode, header};
+use http_support::upload::Upload;
+use http_support::{Api, Resp, npy};
+use rig_diligent::ErrorStats;
+
+async fn upload(api: &Api, u: &Upload, query: &str, accept: Option<&str>) -> Resp {
+    let (body, ct) = u.build();
+    let mut b =
+        Request::post(format!("/v1/reconstructions{query}")).header(header::CONTENT_TYPE, ct);
+    if let Some(a) = accept {
+        b = b.header(header::ACCEPT, a);
+    }
+    api.call(b.body(Body::from(body)).unwrap()).await
+}
+
+/// Nothing was kept: no capture, no file under the data directory.
+fn nothing_kept(api: &Api) {
+    assert!(
+        api.sched
+            .store()
+            .list(&Default::default())
+            .unwrap()
+            .items
+            .is_empty()
+    );
+    let captures = std::fs::read_dir(api.dir.path().join("captures"))
+        .unwrap()
+        .count();
+    let tmp = std::fs::read_dir(api.dir.path().join("tmp"))
+        .unwrap()
+        .count();
+    assert_eq!((captures, tmp), (0, 0));
+}
+
+#[tokio::test]
+async fn an_uploaded_stack_comes_back_as_a_normal_map() {
+    let api = Api::new().await;
+    let u = Upload::sphere(6);
+    let r = upload(&api, &u, "", None).await;
+    assert_eq!(r.status, StatusCode::OK, "{r:?}");
+    assert_eq!(r.header(header::CONTENT_TYPE).unwrap(), "application/x-npy");
+    let n = npy(&r.body);
+    let e = ErrorStats::compare(&n, &u.ground_truth, &u.mask).unwrap();
+    assert!(e.mean_deg < 0.5, "{e:?}");
+    // The flat solver is wrong on a sphere: the choice of solver is honoured.
+    let r = upload(
+        &api,
+        &u.clone_with_text("solver", "flat"),
+        "",
+        Some("application/x-npy"),
+    )
+    .await;
+    let flat = ErrorStats::compare(&npy(&r.body), &u.ground_truth, &u.mask).unwrap();
+    assert!(flat.mean_deg > 10.0, "{flat:?}");
+    let r = upload(&api, &u, "?solver=flat", None).await;
+    let q = ErrorStats::compare(&npy(&r.body), &u.ground_truth, &u.mask).unwrap();
+    assert_eq!(q.mean_deg, flat.mean_deg);
+    // A PNG view by Accept or by query.
+    for (query, accept) in [("", Some("image/png")), ("?format=png", None)] {
+        let r = upload(&api, &u, query, accept).await;
+        assert_eq!(r.status, StatusCode::OK);
+        assert_eq!(r.header(header::CONTENT_TYPE).unwrap(), "image/png");
+        let img = rig_diligent::png::decode_frame(&r.body, "normal.png".as_ref()).unwrap();
+        assert_eq!(img.dim(), (24, 24, 3));
+    }
+    nothing_kept(&api);
+    let r = upload(&api, &u, "", Some("text/html")).await;
+    assert_eq!(
+        (r.status, r.code().as_str()),
+        (StatusCode::NOT_ACCEPTABLE, "not_acceptable")
+    );
+}
+
+#[tokio::test]
+async fn format_json_keeps_the_upload_as_a_capture() {
+    let api = Api::new().await;
+    let u = Upload::sphere(5).text("tag", "bench-upload");
+    let r = upload(&api, &u, "?format=json", None).await;
+    assert_eq!(r.status, StatusCode::CREATED, "{r:?}");
+    let v = r.json();
+    let id = v["id"].as_str().unwrap().to_owned();
+    assert_eq!(
+        r.header(header::LOCATION).unwrap(),
+        format!("/v1/captures/{id}")
+    );
+    assert_eq!(v["state"], "done");
+    assert_eq!(v["trigger"]["kind"], "upload");
+    assert_eq!(v["tag"], "bench-upload");
+    let n = api.get(v["links"]["normal_npy"].as_str().unwrap()).await;
+    let e = ErrorStats::compare(&npy(&n.body), &u.ground_truth, &u.mask).unwrap();
+    assert!(e.mean_deg < 0.5);
+    let f = api.get(&format!("/v1/captures/{id}/frames/5.png")).await;
+    assert_eq!(f.status, StatusCode::OK);
+    // Listed like any capture; no ground truth for an upload.
+    let list = api.get("/v1/captures?tag=bench-upload").await.json();
+    assert_eq!(list["items"][0]["id"], id);
+    let gt = api
+        .get(&format!("/v1/captures/{id}/ground-truth/normal.npy"))
+        .await;
+    assert_eq!(
+        (gt.status, gt.code().as_str()),
+        (StatusCode::NOT_FOUND, "no_such_file")
+    );
+}
+
+#[tokio::test]
+async fn filenames_txt_orders_the_frames() {
+    let api = Api::new().await;
+    let mut u = Upload::sphere(4);
+    // Upload order 4, 3, 2, 1; filenames.txt restores 1..4, matching the light file.
+    let frames: Vec<_> = u.parts.drain(..4).rev().collect();
+    u.parts.splice(0..0, frames);
+    let unordered = upload(&api, &u, "", None).await;
+    let bad = ErrorStats::compare(&npy(&unordered.body), &u.ground_truth, &u.mask).unwrap();
+    let u = u.clone_with_file("filenames.txt", "001.png\n002.png\n003.png\n004.png\n");
+    let r = upload(&api, &u, "", None).await;
+    let good = ErrorStats::compare(&npy(&r.body), &u.ground_truth, &u.mask).unwrap();
+    assert!(
+        good.mean_deg < 0.5 && bad.mean_deg > 5.0,
+        "{good:?} {bad:?}"
+    );
+    let u = u
+        .without("filenames.txt")
+        .clone_with_file("filenames.txt", "001.png\n002.png\n003.png\n009.png\n");
+    let r = upload(&api, &u, "", None).await;
+    assert_eq!(
+        (r.status, r.code().as_str()),
+        (StatusCode::UNPROCESSABLE_ENTITY, "invalid_stack")
+    );
+    assert!(
+        r.json()["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("009.png")
+    );
+}
+
+#[tokio::test]
+async fn malformed_uploads_get_a_clear_4xx_and_change_nothing() {
+    let api = Api::new().await;
+    let cases: Vec<(Upload, StatusCode, &str, &str)> = vec![
+        (
+            Upload::sphere(4).without("light_directions.txt"),
+            StatusCode::BAD_REQUEST,
+            "malformed_upload",
+            "light_directions.txt",
+        ),
+        (
+            Upload::sphere(4).without("frames"),
+            StatusCode::BAD_REQUEST,
+            "malformed_upload",
+            "no frames",
+        ),
+        (
+            Upload::sphere(4).text("colour", "blue"),
+            StatusCode::BAD_REQUEST,
+            "malformed_upload",
+            "colour",
+        ),
+        (
+            Upload::sphere(4).replace("light_directions.txt", b"0 0 1\n0.5 0 0.8\n"),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_stack",
+            "2 light directions",
+        ),
+        (
+            Upload::sphere(4).replace("light_intensities.txt", b"1 1\n"),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_stack",
+            "light_intensities.txt:1",
+        ),
+        (
+            Upload::sphere(4).replace("frames", b"\x89PNG\r\n\x1a\nbroken"),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_stack",
+            "001.png",
+        ),
+        (
+            Upload::sphere(4).replace("mask.png", &[0u8; 3]),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_stack",
+            "mask.png",
+        ),
+        (
+            Upload::sphere(4).text("solver", "magic"),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_request",
+            "magic",
+        ),
+        (
+            Upload::sphere(4).text("tag", "no spaces"),
+            StatusCode::BAD_REQUEST,
+            "malformed_upload",
+            "tag",
+        ),
+    ];
+    for (u, status, code, needle) in cases {
+        let r = upload(&api, &u, "?format=json", None).await;
+        assert_eq!(
+            (r.status, r.code().as_str()),
+            (status, code),
+            "{needle}: {r:?}"
+        );
+        let m = r.json()["error"]["message"].as_str().unwrap().to_owned();
+        assert!(m.contains(needle), "{needle:?} not in {m:?}");
+    }
+    // Cut off half way: the client died mid-upload.
+    let (body, ct) = Upload::sphere(4).build();
+    let half = body[..body.len() / 2].to_vec();
+    let r = api
+        .call(
+            Request::post("/v1/reconstructions?format=json")
+                .header(header::CONTENT_TYPE, ct)
+                .body(Body::from(half))
+                .unwrap(),
+        )
+        .await;
+    assert_eq!(
+        (r.status, r.code().as_str()),
+        (StatusCode::BAD_REQUEST, "malformed_upload")
+    );
+    // Not multipart at all.
+    let r = api
+        .call(
+            Request::post("/v1/reconstructions")
+                .header(header::CONTENT_TYPE, "application/json")
+                .body(Body::from("{}"))
+                .unwrap(),
+        )
+        .await;
+    assert_eq!(
+        (r.status, r.code().as_str()),
+        (StatusCode::UNSUPPORTED_MEDIA_TYPE, "unsupported_media_type")
+    );
+    nothing_kept(&api);
+    // And a good upload still works afterwards.
+    let r = upload(&api, &Upload::sphere(4), "", None).await;
+    assert_eq!(r.status, StatusCode::OK);
+}
+
+trait Extra {
+    fn clone_with_text(&self, name: &str, value: &str) -> Upload;
+    fn clone_with_file(self, name: &str, value: &str) -> Upload;
+}
+
+impl Extra for Upload {
+    fn clone_with_text(&self, name: &str, value: &str) -> Upload {
+        let mut u = Upload {
+            parts: self
+                .parts
+                .iter()
+                .map(|p| http_support::upload::Part {
+                    name: p.name.clone(),
+                    file_name: p.file_name.clone(),
+                    data: p.data.clone(),
+                })
+                .collect(),
+            ground_truth: self.ground_truth.clone(),
+            mask: self.mask.clone(),
+        };
+        u = u.text(name, value);
+        u
+    }
+
+    fn clone_with_file(mut self, name: &str, value: &str) -> Upload {
+        self.parts.push(http_support::upload::Part {
+            name: name.into(),
+            file_name: Some(name.into()),
+            data: value.as_bytes().to_vec(),
+        });
+        self
+    }
+}
