@@ -169,7 +169,10 @@ async fn capture_over_http_follow_events_and_check_the_normals() {
     let r = d.post_capture(r#"{"tag":"e2e"}"#).await;
     assert_eq!(r.status(), 202);
     let location = r.headers()["location"].to_str().unwrap().to_owned();
-    let id = r.json::<Value>().await["id"].as_str().unwrap().to_owned();
+    let id = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
     assert_eq!(location, format!("/v1/captures/{id}"));
     let seen = follow_to_done(events, &id).await;
     let frames = seen.iter().filter(|v| v["type"] == "frame").count();
@@ -206,12 +209,16 @@ async fn capture_over_http_follow_events_and_check_the_normals() {
     assert_eq!(r.status(), 200);
     let ls = ErrorStats::compare(&npy(&r.bytes().await.unwrap()), &truth, &mask).unwrap();
     println!(
-        "mean angular error: {default_solver} {:.3} deg, least squares {:.3} deg ({} pixels)",
+        "mean angular error: {default_solver} {:.4} deg, least squares {:.4} deg ({} pixels)",
         ours.mean_deg, ls.mean_deg, ours.pixels
     );
     if default_solver == "ls" {
-        // The stand-in solver is least squares: the two must agree.
-        assert!((ours.mean_deg - ls.mean_deg).abs() < 1e-4);
+        // The default solver is least squares: the two agree, up to the 16-bit PNGs the
+        // upload went through (the capture was solved from the frames in memory).
+        assert!(
+            (ours.mean_deg - ls.mean_deg).abs() < 0.05,
+            "{ours:?} {ls:?}"
+        );
         assert!(ours.mean_deg < 1.0, "{ours:?}");
     } else {
         assert!(
@@ -233,7 +240,12 @@ async fn a_full_queue_gets_429_over_http() {
     for _ in 0..3 {
         let r = d.post_capture("{}").await;
         match r.status().as_u16() {
-            202 => accepted.push(r.json::<Value>().await["id"].as_str().unwrap().to_owned()),
+            202 => accepted.push(
+                r.json::<Value>().await.unwrap()["id"]
+                    .as_str()
+                    .unwrap()
+                    .to_owned(),
+            ),
             429 => {
                 let secs: u64 = r.headers()["retry-after"]
                     .to_str()
@@ -241,7 +253,7 @@ async fn a_full_queue_gets_429_over_http() {
                     .parse()
                     .unwrap();
                 assert!(secs >= 1);
-                let v: Value = r.json().await;
+                let v: Value = r.json().await.unwrap();
                 assert_eq!(v["error"]["code"], "busy");
                 refused += 1;
             }
@@ -301,7 +313,10 @@ async fn a_restart_keeps_finished_captures_and_fails_the_cut_off_one() {
     let data = tempfile::tempdir().unwrap();
     let d = start(config(data.path(), 8)).await;
     let r = d.post_capture(r#"{"tag":"keep"}"#).await;
-    let kept = r.json::<Value>().await["id"].as_str().unwrap().to_owned();
+    let kept = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
     for _ in 0..300 {
         if d.json(&format!("/v1/captures/{kept}")).await["state"] == "done" {
             break;
@@ -311,7 +326,10 @@ async fn a_restart_keeps_finished_captures_and_fails_the_cut_off_one() {
     let before = d.bytes(&format!("/v1/captures/{kept}/normal.npy")).await;
     // A capture still at the rig when the daemon stops.
     let r = d.post_capture(r#"{"tag":"cut"}"#).await;
-    let cut = r.json::<Value>().await["id"].as_str().unwrap().to_owned();
+    let cut = r.json::<Value>().await.unwrap()["id"]
+        .as_str()
+        .unwrap()
+        .to_owned();
     d.stop().await;
 
     let d = start(config(data.path(), 8)).await;
@@ -326,7 +344,7 @@ async fn a_restart_keeps_finished_captures_and_fails_the_cut_off_one() {
     assert_eq!(v["error"]["kind"], "interrupted");
     let r = d.get(&format!("/v1/captures/{cut}/normal.npy")).await;
     assert_eq!(r.status(), 404);
-    let e: Value = r.json().await;
+    let e: Value = r.json().await.unwrap();
     assert_eq!(e["error"]["code"], "no_such_file");
     // The data directory is locked while a daemon runs.
     assert!(Server::bind(config(data.path(), 8)).await.is_err());
