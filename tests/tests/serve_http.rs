@@ -219,7 +219,9 @@ async fn capture_over_http_follow_events_and_check_the_normals() {
             (ours.mean_deg - ls.mean_deg).abs() < 0.05,
             "{ours:?} {ls:?}"
         );
-        assert!(ours.mean_deg < 1.0, "{ours:?}");
+        // Glossy plastic under near LEDs, directions quoted at the target point: least
+        // squares lands near 12 degrees; far past that means mislabelled frames.
+        assert!(ours.mean_deg < 20.0, "{ours:?}");
     } else {
         assert!(
             ours.mean_deg < ls.mean_deg,

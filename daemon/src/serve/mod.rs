@@ -14,8 +14,12 @@
 //! # Layout
 //! - this file: [`Server`], [`ServeOptions`].
 //! - [`backends`]: [`Backends`], the one place that chooses hardware from the configuration.
+//! - [`sequencer`]: [`sequencer::RigSequencer`], captures over an LED controller and a camera.
+//! - [`sim`]: the simulated rig (controller behind its pty, simulated camera).
 
 pub mod backends;
+pub mod sequencer;
+pub mod sim;
 
 use std::future::Future;
 use std::net::SocketAddr;
