@@ -294,11 +294,11 @@ pub(super) async fn reconstruct(
         validate_tag(t).map_err(|m| AppError::bad_request("malformed_upload", m))?;
     }
     let stack = blocking(move || decode(parts)).await?;
+    // Only a kept upload needs the stack afterwards; the others need its mask at most.
+    let kept = (format == Format::Json).then(|| stack.clone());
+    let mask = stack.mask.clone();
     let t = Instant::now();
-    let r = st
-        .scheduler()
-        .reconstruct(stack.clone(), solver.clone())
-        .await?;
+    let r = st.scheduler().reconstruct(stack, solver.clone()).await?;
     let took = t.elapsed();
     st.metrics()
         .reconstruction_took("upload", took.as_secs_f64());
@@ -312,7 +312,6 @@ pub(super) async fn reconstruct(
             Ok(resp)
         }
         Format::Png => {
-            let mask = stack.mask.clone();
             let bytes = blocking(move || {
                 png::encode_normal_png(&r.normals, &mask).map_err(AppError::internal)
             })
@@ -323,7 +322,10 @@ pub(super) async fn reconstruct(
             attach(resp.headers_mut(), "normal.png");
             Ok(resp)
         }
-        Format::Json => keep(st, stack, r, solver, tag, took.as_millis() as u64).await,
+        Format::Json => {
+            let stack = kept.expect("kept for json");
+            keep(st, stack, r, solver, tag, took.as_millis() as u64).await
+        }
     }
 }
 

@@ -98,6 +98,24 @@ pub async fn backends(config: &Config) -> anyhow::Result<Backends> {
     }
 }
 
+/// Least squares from the capture fakes, offered as solver `ls` only (the fake's `flat`
+/// solver is for tests, not for users).
+struct LeastSquares(FakeReconstructor);
+
+impl Reconstructor for LeastSquares {
+    fn solvers(&self) -> Vec<String> {
+        vec!["ls".into()]
+    }
+
+    fn reconstruct(
+        &self,
+        stack: &rig_diligent::Stack,
+        solver: Option<&str>,
+    ) -> Result<crate::capture::Reconstruction, crate::capture::BoxError> {
+        self.0.reconstruct(stack, solver)
+    }
+}
+
 /// The rig as it is now: the controller's link and the camera's identity.
 struct LiveRig {
     lights: Arc<dyn LightController>,
@@ -198,7 +216,7 @@ async fn simulated(config: &Config) -> anyhow::Result<Backends> {
     let controller = rig.controller;
     let mut b = Backends::new(
         Arc::new(sequencer),
-        Arc::new(FakeReconstructor::new()),
+        Arc::new(LeastSquares(FakeReconstructor::new())),
         Arc::new(info),
     )
     .on_close(move || {
@@ -245,7 +263,11 @@ pub fn stand_ins(config: &Config) -> Backends {
         simulated: true,
         warnings: warnings.clone(),
     });
-    let mut b = Backends::new(Arc::new(seq), Arc::new(FakeReconstructor::new()), rig);
+    let mut b = Backends::new(
+        Arc::new(seq),
+        Arc::new(LeastSquares(FakeReconstructor::new())),
+        rig,
+    );
     b.warnings = warnings;
     b
 }

@@ -204,9 +204,13 @@ impl Server {
                 async move { s.cancelled().await },
             ))
         });
+        let robot_addr = robot_task
+            .as_ref()
+            .and(config.robot_listen)
+            .map_or("off".to_owned(), |a| a.to_string());
         tracing::info!(
             http = %config.listen,
-            robot = ?config.robot_listen,
+            robot = %robot_addr,
             camera = %config.camera,
             lights = %config.lights,
             "rigd serving"
