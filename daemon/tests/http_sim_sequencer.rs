@@ -207,3 +207,61 @@ async fn a_cancelled_capture_leaves_every_led_off() {
     leds_off(&rig).await;
     lights.shutdown().await.unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_trigger_input_starts_a_capture() {
+    let rig = SimRig::start(true).await.unwrap();
+    let lights = lights_of(&rig).await;
+    let dir = tempfile::tempdir().unwrap();
+    let (store, _) = rigd::store::Store::open(dir.path()).unwrap();
+    let seq = RigSequencer::new(
+        lights.clone(),
+        rig.camera.clone(),
+        rig.calibration.clone(),
+        Some(rig.ground_truth.clone()),
+        SequencerOptions::default(),
+    );
+    let sched = rigd::capture::Scheduler::start(
+        Arc::new(store),
+        Arc::new(seq),
+        Arc::new(rigd::capture::fake::FakeReconstructor::new()),
+        Default::default(),
+    );
+    let stop = tokio_util::sync::CancellationToken::new();
+    let mut events = sched.subscribe();
+    let follower = tokio::spawn(rigd::serve::inputs::follow(
+        lights.clone(),
+        sched.clone(),
+        stop.clone(),
+    ));
+    rig.controller.set_trigger_input(true);
+    let id = loop {
+        let e = tokio::time::timeout(Duration::from_secs(10), events.recv())
+            .await
+            .expect("a capture within 10 s")
+            .unwrap();
+        if let rigd::capture::Event::State {
+            id,
+            state: rigd::store::CaptureState::Done,
+            ..
+        } = e
+        {
+            break id;
+        }
+    };
+    let m = sched.store().get(&id).unwrap();
+    assert_eq!(m.trigger, rigd::store::Trigger::Input);
+    assert!(m.quality.ground_truth.is_some());
+    // A falling edge starts nothing; only one capture exists.
+    rig.controller.set_trigger_input(false);
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    assert_eq!(
+        sched.store().list(&Default::default()).unwrap().items.len(),
+        1
+    );
+    stop.cancel();
+    follower.await.unwrap();
+    sched.shutdown().await;
+    leds_off(&rig).await;
+    lights.shutdown().await.unwrap();
+}

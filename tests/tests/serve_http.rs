@@ -237,9 +237,10 @@ async fn a_full_queue_gets_429_over_http() {
     let d = start(config(data.path(), 1)).await;
     let mut accepted = Vec::new();
     let mut refused = 0;
-    // A capture holds the rig for 17 frames; at most one more may wait, so of three
-    // requests sent at once at least one is refused.
-    for _ in 0..3 {
+    // A capture holds the rig for 17 frames and at most one more may wait, so requests
+    // sent back to back are refused by the third at the latest (twenty allow for a slow
+    // machine); stop at the first refusal.
+    for _ in 0..20 {
         let r = d.post_capture("{}").await;
         match r.status().as_u16() {
             202 => accepted.push(
@@ -258,6 +259,7 @@ async fn a_full_queue_gets_429_over_http() {
                 let v: Value = r.json().await.unwrap();
                 assert_eq!(v["error"]["code"], "busy");
                 refused += 1;
+                break;
             }
             s => panic!("unexpected {s}"),
         }

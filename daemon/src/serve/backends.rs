@@ -33,6 +33,8 @@ pub struct Backends {
     pub rig: Arc<dyn RigInfo>,
     /// Logged at start (and shown by `/v1/rig` where the rig includes them).
     pub warnings: Vec<String>,
+    /// The LED controller, whose trigger input starts captures ([`super::inputs`]).
+    pub lights: Option<Arc<dyn LightController>>,
     closers: Vec<Closer>,
 }
 
@@ -57,6 +59,7 @@ impl Backends {
             reconstructor,
             rig,
             warnings: Vec::new(),
+            lights: None,
             closers: Vec::new(),
         }
     }
@@ -214,6 +217,7 @@ async fn simulated(config: &Config) -> anyhow::Result<Backends> {
     };
     tracing::info!(scene = sim::SCENE, size = sim::SIZE, "simulated rig up");
     let controller = rig.controller;
+    let input_lights = lights.clone();
     let mut b = Backends::new(
         Arc::new(sequencer),
         Arc::new(LeastSquares(FakeReconstructor::new())),
@@ -228,6 +232,7 @@ async fn simulated(config: &Config) -> anyhow::Result<Backends> {
         })
     });
     b.warnings = warnings;
+    b.lights = Some(input_lights);
     Ok(b)
 }
 

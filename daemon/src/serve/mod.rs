@@ -16,8 +16,10 @@
 //! - [`backends`]: [`Backends`], the one place that chooses hardware from the configuration.
 //! - [`sequencer`]: [`sequencer::RigSequencer`], captures over an LED controller and a camera.
 //! - [`sim`]: the simulated rig (controller behind its pty, simulated camera).
+//! - [`inputs`]: the robot's digital input on the LED controller starts captures.
 
 pub mod backends;
+pub mod inputs;
 pub mod sequencer;
 pub mod sim;
 
@@ -208,6 +210,10 @@ impl Server {
             .as_ref()
             .and(config.robot_listen)
             .map_or("off".to_owned(), |a| a.to_string());
+        let input_task = backends
+            .lights
+            .clone()
+            .map(|l| tokio::spawn(inputs::follow(l, scheduler.clone(), stop.clone())));
         tracing::info!(
             http = %config.listen,
             robot = %robot_addr,
@@ -243,6 +249,9 @@ impl Server {
                 Ok(_) => {}
                 Err(_) => tracing::warn!("robot connections still open; dropping them"),
             }
+        }
+        if let Some(t) = input_task {
+            let _ = t.await;
         }
         if tokio::time::timeout(options.finish, scheduler.shutdown())
             .await
