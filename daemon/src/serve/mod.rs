@@ -13,7 +13,7 @@
 //!
 //! # Layout
 //! - this file: [`Server`], [`ServeOptions`].
-//! - [`backends`]: [`Backends`], the one place that chooses hardware from the configuration.
+//! - [`backends`](mod@backends): [`Backends`], the one place that chooses hardware from the configuration.
 //! - [`sequencer`]: [`sequencer::RigSequencer`], captures over an LED controller and a camera.
 //! - [`sim`]: the simulated rig (controller behind its pty, simulated camera).
 //! - [`inputs`]: the robot's digital input on the LED controller starts captures.
