@@ -12,13 +12,18 @@
 //! - [`robot`]: the TCP line protocol that robot controllers speak.
 //! - [`calib`]: calibration: light directions (mirror spheres), intensities (white target),
 //!   automatic object masks.
+//! - [`http`]: the HTTP API (axum) under `/v1`, its errors, events, metrics and OpenAPI document.
+//! - [`serve`]: `rigd serve` wired together: store, backends, scheduler, HTTP and robot
+//!   servers, shutdown.
 //! - [`config`]: the TOML configuration, with flag and environment overrides.
 
 pub mod calib;
 pub mod capture;
 pub mod cli;
 pub mod config;
+pub mod http;
 pub mod hw;
 pub mod robot;
+pub mod serve;
 pub mod solve;
 pub mod store;
