@@ -3,12 +3,29 @@
 //!
 //! # Layout
 //! - this file: [`Camera`], [`CameraSettings`], [`Frame`], [`CameraError`].
-//! - backends live beside it, one file (or folder) each, behind cargo features where they need
-//!   system libraries.
+//! - [`convert`]: raw pixels (PFNC mono, RGB and Bayer formats; YUYV, GREY, Y16) to linear
+//!   frames, demosaicing, the sRGB curve.
+//! - [`frame_ids`]: gaps in a camera's frame counter (lost frames).
+//! - [`sim`]: [`sim::SimCam`], the trait over `rig-sim`'s simulated camera.
+//! - `aravis` (feature `aravis`): GenICam cameras (GigE Vision, USB3 Vision) through aravis,
+//!   and aravis's simulated GigE Vision camera serving rendered scenes on 127.0.0.1.
+//! - [`uvc`]: what the V4L2 backend decides without a device (format choice, control values,
+//!   stale-frame draining), tested on any machine.
+//! - `v4l2` (feature `v4l2`): UVC cameras through V4L2.
 //!
 //! A camera delivers linear frames: every backend undoes whatever response curve its device
 //! applies (sRGB, gamma) and converts Bayer, YUV or packed formats, so photometric stereo sees
 //! values proportional to irradiance, full scale = 1.0.
+
+pub mod convert;
+pub mod frame_ids;
+pub mod sim;
+pub mod uvc;
+
+#[cfg(feature = "aravis")]
+pub mod aravis;
+#[cfg(feature = "v4l2")]
+pub mod v4l2;
 
 use std::time::Duration;
 
@@ -105,6 +122,15 @@ pub enum CameraError {
     /// A frame arrived damaged (missing packets, wrong size); it is never passed on.
     #[error("incomplete frame: {0}")]
     Incomplete(String),
+    /// Frames between the last one delivered and the next were lost (the frame counter
+    /// jumped). The next call returns the frame after the gap.
+    #[error("{missing} frame(s) lost before frame {next_id}")]
+    Dropped {
+        /// How many.
+        missing: u64,
+        /// The id of the frame after the gap.
+        next_id: u64,
+    },
     /// The camera refused a setting.
     #[error("camera configuration: {0}")]
     Config(String),

@@ -1,0 +1,215 @@
+//! [`SimCam`]: the [`Camera`] trait over `rig-sim`'s simulated camera.
+//!
+//! Software triggers read the LED panel at the instant of the call; hardware triggers are
+//! the simulated LED controller's trigger pulses ([`SimCam::attach`] registers the hook),
+//! each carrying the LED levels at the pulse. Triggers only queue the levels; frames are
+//! rendered in [`Camera::next_frame`] on a blocking thread, so the controller's timing never
+//! waits for the renderer.
+
+use std::collections::VecDeque;
+use std::sync::{Arc, Mutex, Weak};
+use std::time::Duration;
+
+use async_trait::async_trait;
+use ndarray::s;
+use rig_sim::camera::{GroundTruth, SimCamera};
+use rig_sim::controller::SimController;
+use rig_sim::leds::LedPanel;
+use tokio::sync::Notify;
+
+use super::{Camera, CameraError, CameraInfo, CameraSettings, Frame, Roi, TriggerMode};
+
+#[derive(Debug)]
+struct State {
+    settings: CameraSettings,
+    running: bool,
+    queue: VecDeque<Vec<u16>>,
+    next_id: u64,
+}
+
+/// A simulated camera behind the [`Camera`] trait.
+pub struct SimCam {
+    camera: Arc<SimCamera>,
+    panel: Arc<dyn LedPanel>,
+    state: Mutex<State>,
+    ready: Notify,
+}
+
+impl SimCam {
+    /// Wraps `camera`; software triggers read `panel` (give it the panel the camera reads).
+    pub fn new(camera: Arc<SimCamera>, panel: Arc<dyn LedPanel>) -> Arc<SimCam> {
+        Arc::new(SimCam {
+            camera,
+            panel,
+            state: Mutex::new(State {
+                settings: CameraSettings::default(),
+                running: false,
+                queue: VecDeque::new(),
+                next_id: 0,
+            }),
+            ready: Notify::new(),
+        })
+    }
+
+    /// Wires the simulated controller's trigger line to this camera: in hardware trigger
+    /// mode, each pulse queues a frame lit by the levels at the pulse.
+    pub fn attach(self: &Arc<Self>, controller: &SimController) {
+        let me: Weak<SimCam> = Arc::downgrade(self);
+        controller.on_pulse(move |pulse| {
+            if let Some(cam) = me.upgrade() {
+                cam.pulse(&pulse.levels);
+            }
+        });
+    }
+
+    /// A hardware trigger pulse with the LED levels at that instant (ignored unless running
+    /// in hardware trigger mode).
+    pub fn pulse(&self, levels: &[u16]) {
+        let mut st = self.state.lock().expect("sim camera state");
+        if st.running && st.settings.trigger == TriggerMode::Hardware {
+            st.queue.push_back(levels.to_vec());
+            drop(st);
+            self.ready.notify_one();
+        }
+    }
+
+    /// The simulated camera.
+    pub fn sim(&self) -> &Arc<SimCamera> {
+        &self.camera
+    }
+
+    /// What the scene really is (cropped to the region of interest in use).
+    pub fn ground_truth(&self) -> GroundTruth {
+        let mut gt = self.camera.ground_truth();
+        if let Some(r) = self.state.lock().expect("sim camera state").settings.roi {
+            let (x0, y0) = (r.x as usize, r.y as usize);
+            let (x1, y1) = (x0 + r.width as usize, y0 + r.height as usize);
+            gt.normals = gt.normals.slice(s![y0..y1, x0..x1, ..]).to_owned();
+            gt.mask = gt.mask.slice(s![y0..y1, x0..x1]).to_owned();
+            gt.depth = gt.depth.slice(s![y0..y1, x0..x1]).to_owned();
+        }
+        gt
+    }
+}
+
+fn check_roi(roi: &Option<Roi>, (w, h): (usize, usize)) -> Result<(), CameraError> {
+    if let Some(r) = roi
+        && (r.width == 0
+            || r.height == 0
+            || (r.x + r.width) as usize > w
+            || (r.y + r.height) as usize > h)
+    {
+        return Err(CameraError::Config(format!(
+            "region {}x{} at ({}, {}) does not fit the {w}x{h} sensor",
+            r.width, r.height, r.x, r.y
+        )));
+    }
+    Ok(())
+}
+
+#[async_trait]
+impl Camera for SimCam {
+    fn info(&self) -> CameraInfo {
+        let (w, h) = self.camera.size();
+        CameraInfo {
+            driver: "sim".into(),
+            model: "rig-sim simulated camera".into(),
+            serial: "sim".into(),
+            width: w as u32,
+            height: h as u32,
+            pixel_format: if self.camera.config().sensor.mono {
+                "Mono (linear f32)".into()
+            } else {
+                "RGB (linear f32)".into()
+            },
+            hardware_trigger: true,
+        }
+    }
+
+    async fn configure(&self, settings: &CameraSettings) -> Result<(), CameraError> {
+        if settings.exposure_us == 0 {
+            return Err(CameraError::Config("exposure must be above 0 us".into()));
+        }
+        if settings.gain_db != 0.0 {
+            return Err(CameraError::Config(format!(
+                "the simulated camera has no analogue gain ({} dB asked); set its sensor instead",
+                settings.gain_db
+            )));
+        }
+        check_roi(&settings.roi, self.camera.size())?;
+        self.camera.set_exposure(settings.exposure_us as f32 * 1e-6);
+        self.state.lock().expect("sim camera state").settings = settings.clone();
+        Ok(())
+    }
+
+    async fn start(&self) -> Result<(), CameraError> {
+        let mut st = self.state.lock().expect("sim camera state");
+        st.running = true;
+        st.queue.clear();
+        Ok(())
+    }
+
+    async fn software_trigger(&self) -> Result<(), CameraError> {
+        let levels = self.panel.levels();
+        let mut st = self.state.lock().expect("sim camera state");
+        if !st.running {
+            return Err(CameraError::Other("triggered before start".into()));
+        }
+        if st.settings.trigger != TriggerMode::Software {
+            return Err(CameraError::Config(
+                "software trigger in hardware trigger mode".into(),
+            ));
+        }
+        st.queue.push_back(levels);
+        drop(st);
+        self.ready.notify_one();
+        Ok(())
+    }
+
+    async fn next_frame(&self, timeout: Duration) -> Result<Frame, CameraError> {
+        let deadline = tokio::time::Instant::now() + timeout;
+        let (levels, roi, id) = loop {
+            let notified = self.ready.notified();
+            {
+                let mut st = self.state.lock().expect("sim camera state");
+                if let Some(levels) = st.queue.pop_front() {
+                    st.next_id += 1;
+                    break (levels, st.settings.roi, st.next_id - 1);
+                }
+            }
+            if tokio::time::timeout_at(deadline, notified).await.is_err() {
+                return Err(CameraError::Timeout(timeout));
+            }
+        };
+        let camera = self.camera.clone();
+        let frame = tokio::task::spawn_blocking(move || camera.capture_with_levels(&levels))
+            .await
+            .map_err(|e| CameraError::Other(format!("renderer failed: {e}")))?;
+        let image = match roi {
+            None => frame.image,
+            Some(r) => {
+                let (x0, y0) = (r.x as usize, r.y as usize);
+                frame
+                    .image
+                    .slice(s![
+                        y0..y0 + r.height as usize,
+                        x0..x0 + r.width as usize,
+                        ..
+                    ])
+                    .to_owned()
+            }
+        };
+        Ok(Frame {
+            image,
+            frame_id: id,
+            timestamp_us: None,
+        })
+    }
+
+    async fn stop(&self) -> Result<(), CameraError> {
+        let mut st = self.state.lock().expect("sim camera state");
+        st.running = false;
+        st.queue.clear();
+        Ok(())
+    }
+}
