@@ -128,24 +128,22 @@ impl Fill {
         }
         let frame = self.sim.capture_with_levels(&levels);
         self.fills.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: aravis hands us a live buffer sized for the payload of the current
-        // width, height and format; we write at most width * height * bytes per pixel.
-        let (w, h, data) = unsafe {
-            let w = aravis_sys::arv_buffer_get_image_width(buffer).max(0) as usize;
-            let h = aravis_sys::arv_buffer_get_image_height(buffer).max(0) as usize;
-            let mut size = 0usize;
-            let p = aravis_sys::arv_buffer_get_data(buffer, &mut size);
-            if p.is_null() {
-                return;
-            }
-            (w, h, std::slice::from_raw_parts_mut(p, size))
-        };
         let Some(format) = PixelFormat::from_pfnc(pixel_format) else {
             return;
         };
-        if data.len() < format.row_bytes(w) * h {
-            return;
-        }
+        // SAFETY: aravis calls us with a live buffer after checking that its allocation
+        // holds the payload of the current width, height and format (it refuses smaller
+        // buffers before calling), which is what we write. (`arv_buffer_get_data` reports
+        // the bytes received so far, 0 here, not the allocation.)
+        let (w, h, data) = unsafe {
+            let w = aravis_sys::arv_buffer_get_image_width(buffer).max(0) as usize;
+            let h = aravis_sys::arv_buffer_get_image_height(buffer).max(0) as usize;
+            let p = aravis_sys::arv_buffer_get_data(buffer, std::ptr::null_mut());
+            if p.is_null() {
+                return;
+            }
+            (w, h, std::slice::from_raw_parts_mut(p, format.row_bytes(w) * h))
+        };
         let (x0, y0) = (
             self.register(reg::OFFSET_X) as usize,
             self.register(reg::OFFSET_Y) as usize,
@@ -308,6 +306,14 @@ impl FakeServer {
         fill.pulses.lock().expect("pulses").push_back(levels.to_vec());
         // SAFETY: see `Fill`'s `Send` impl.
         unsafe { aravis_sys::arv_fake_camera_write_register(fill.fake, reg::TRIGGER_SOFTWARE, 1) };
+    }
+
+    /// Drops this fraction of the GVSP packets the fake sends (0 to 1), to test damaged
+    /// and lost frames.
+    pub fn set_lost_packet_ratio(&self, ratio: f64) {
+        if let Some(gv) = self.gv.lock().expect("fake camera").as_ref() {
+            gv.set_gvsp_lost_ratio(ratio.clamp(0.0, 1.0));
+        }
     }
 
     /// Frames the fill callback has rendered.

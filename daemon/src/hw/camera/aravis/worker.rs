@@ -6,6 +6,7 @@ use std::time::{Duration, Instant};
 
 use aravis::prelude::*;
 use aravis::{BufferStatus, GvStreamOption, GvStreamSocketBuffer};
+use glib::prelude::Cast;
 use glib::translate::ToGlibPtr;
 use ndarray::Array3;
 use tracing::{debug, info, warn};
@@ -301,12 +302,21 @@ impl Worker {
             cam.gv_set_stream_options(GvStreamOption::PACKET_SOCKET_DISABLED);
         }
         let stream = cam.create_stream().map_err(|e| gerr("stream", e))?;
+        let payload = cam.payload().map_err(|e| gerr("payload size", e))? as usize;
         if self.loopback
             && let Ok(gv) = stream.clone().downcast::<aravis::GvStream>()
         {
-            gv.set_socket_buffer(GvStreamSocketBuffer::Auto);
+            // Loopback drops what the socket cannot hold: room for several frames (the
+            // kernel caps it at net.core.rmem_max), and patience for a busy machine.
+            if payload >= 1 << 20 {
+                gv.set_socket_buffer(GvStreamSocketBuffer::Auto);
+            } else {
+                gv.set_socket_buffer(GvStreamSocketBuffer::Fixed);
+                gv.set_socket_buffer_size((4 * payload).max(1 << 20) as i32);
+            }
+            gv.set_packet_timeout(200_000);
+            gv.set_frame_retention(1_000_000);
         }
-        let payload = cam.payload().map_err(|e| gerr("payload size", e))? as usize;
         for _ in 0..self.options.buffers.max(2) {
             stream.push_buffer(aravis::Buffer::new_allocate(payload));
         }
