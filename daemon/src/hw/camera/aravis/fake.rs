@@ -114,11 +114,17 @@ impl Fill {
     /// Renders one frame into `buffer`.
     fn fill(&self, buffer: *mut aravis_sys::ArvBuffer, exposure_us: u32, gain: u32, pixel_format: u32) {
         let levels = if self.hardware.load(Ordering::SeqCst) {
-            self.pulses
-                .lock()
-                .expect("pulses")
-                .pop_front()
-                .unwrap_or_else(|| self.panel.levels())
+            let mut pulses = self.pulses.lock().expect("pulses");
+            let levels = pulses.pop_front().unwrap_or_else(|| self.panel.levels());
+            // The fake polls its trigger register (every 100 ms while idle), so two pulses
+            // can fall into one poll: keep it armed while pulses wait.
+            if !pulses.is_empty() {
+                // SAFETY: see the `Send` impl; this runs on the fake's own thread.
+                unsafe {
+                    aravis_sys::arv_fake_camera_write_register(self.fake, reg::TRIGGER_SOFTWARE, 1)
+                };
+            }
+            levels
         } else {
             self.panel.levels()
         };
