@@ -8,11 +8,14 @@
 //!   listing.
 //! - [`serial`]: [`serial::SerialLights`], the tokio driver for a `rig-firmware`
 //!   controller over USB serial (or the simulated one over a pty).
+//! - [`gpio`]: [`gpio::GpioLights`], LEDs on Raspberry Pi GPIO pins, the firmware core run
+//!   on the host (pins through rppal with feature `gpio`; any [`gpio::GpioBoard`] in tests).
 //!
 //! Safety: every backend turns every LED off on shutdown, on errors during a sequence and
 //! when its last handle is dropped; the serial backend also pings so that the controller's
 //! own watchdog turns the LEDs off if this process dies.
 
+pub mod gpio;
 pub mod port;
 pub mod serial;
 
