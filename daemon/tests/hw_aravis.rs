@@ -3,7 +3,7 @@
 //! reconnection. Needs `--features aravis` (libaravis-dev).
 #![cfg(feature = "aravis")]
 
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::Arc;
 use std::time::Duration;
 
 use ndarray::{Array3, s};
@@ -19,9 +19,9 @@ use rigd::hw::camera::{Camera, CameraError, CameraSettings, Roi};
 const SECOND: Duration = Duration::from_secs(1);
 
 /// One fake camera can listen on 127.0.0.1 at a time.
-fn one_at_a_time() -> MutexGuard<'static, ()> {
-    static LOCK: Mutex<()> = Mutex::new(());
-    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+async fn one_at_a_time() -> tokio::sync::MutexGuard<'static, ()> {
+    static LOCK: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+    LOCK.lock().await
 }
 
 fn world() -> World {
@@ -40,7 +40,13 @@ fn options(format: PixelFormat, color: ColorMode, size: usize) -> SimOptions {
 
 fn sim(format: PixelFormat, color: ColorMode, size: usize) -> (AravisSim, Arc<FixedPanel>) {
     let panel = Arc::new(FixedPanel::new(16));
-    let cam = open_sim(&world(), Rig::rig16(), panel.clone(), options(format, color, size)).unwrap();
+    let cam = open_sim(
+        &world(),
+        Rig::rig16(),
+        panel.clone(),
+        options(format, color, size),
+    )
+    .unwrap();
     (cam, panel)
 }
 
@@ -67,7 +73,11 @@ fn mean_diff(a: &Array3<f32>, b: &Array3<f32>) -> f32 {
 }
 
 /// One software-triggered frame lit by `levels`.
-async fn shot(cam: &AravisSim, panel: &FixedPanel, levels: &[u16]) -> Result<rigd::hw::camera::Frame, CameraError> {
+async fn shot(
+    cam: &AravisSim,
+    panel: &FixedPanel,
+    levels: &[u16],
+) -> Result<rigd::hw::camera::Frame, CameraError> {
     panel.set(levels);
     cam.software_trigger().await?;
     cam.next_frame(2 * SECOND).await
@@ -75,11 +85,14 @@ async fn shot(cam: &AravisSim, panel: &FixedPanel, levels: &[u16]) -> Result<rig
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn software_triggered_frames_show_the_lit_led_in_mono16() {
-    let _g = one_at_a_time();
+    let _g = one_at_a_time().await;
     let (cam, panel) = sim(PixelFormat::Mono16, ColorMode::Mono, 64);
     let info = cam.info();
     assert_eq!((info.width, info.height), (64, 64));
-    assert_eq!((info.driver.as_str(), info.pixel_format.as_str()), ("aravis-sim", "Mono16"));
+    assert_eq!(
+        (info.driver.as_str(), info.pixel_format.as_str()),
+        ("aravis-sim", "Mono16")
+    );
     cam.configure(&CameraSettings::default()).await.unwrap();
     cam.start().await.unwrap();
     let mut last_id = None;
@@ -90,8 +103,17 @@ async fn software_triggered_frames_show_the_lit_led_in_mono16() {
         let d = max_diff(&f.image, &want);
         assert!(d <= 1.0 / 65535.0, "LED {i}: off by {d}");
         // Not some other LED's frame.
-        let other = luma(&cam.server().sim().capture_with_levels(&one_led((i + 1) % 16, 65535)).image);
-        assert!(mean_diff(&f.image, &other) > 0.01, "LED {i} looks like LED {}", (i + 1) % 16);
+        let other = luma(
+            &cam.server()
+                .sim()
+                .capture_with_levels(&one_led((i + 1) % 16, 65535))
+                .image,
+        );
+        assert!(
+            mean_diff(&f.image, &other) > 0.01,
+            "LED {i} looks like LED {}",
+            (i + 1) % 16
+        );
         if let Some(l) = last_id {
             assert_eq!(f.frame_id, l + 1);
         }
@@ -108,12 +130,20 @@ async fn software_triggered_frames_show_the_lit_led_in_mono16() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn every_pixel_format_arrives_linear_and_in_place() {
-    let _g = one_at_a_time();
+    let _g = one_at_a_time().await;
     for (format, color, tolerance) in [
         (PixelFormat::Mono8, ColorMode::Mono, 0.6 / 255.0),
         (PixelFormat::Rgb8, ColorMode::Rgb, 0.6 / 255.0),
-        (PixelFormat::from_name("BayerRG8").unwrap(), ColorMode::Rgb, 0.0),
-        (PixelFormat::from_name("BayerBG8").unwrap(), ColorMode::Mono, 0.0),
+        (
+            PixelFormat::from_name("BayerRG8").unwrap(),
+            ColorMode::Rgb,
+            0.0,
+        ),
+        (
+            PixelFormat::from_name("BayerBG8").unwrap(),
+            ColorMode::Mono,
+            0.0,
+        ),
     ] {
         let (cam, panel) = sim(format, color, 48);
         assert_eq!(cam.info().pixel_format, format.name());
@@ -134,12 +164,23 @@ async fn every_pixel_format_arrives_linear_and_in_place() {
             let d = mean_diff(&f.image, &want);
             assert!(d < 0.02, "{}: mean difference {d}", format.name());
             let inner = s![20..28, 20..28, ..];
-            let di = mean_diff(&f.image.slice(inner).to_owned(), &want.slice(inner).to_owned());
-            assert!(di < 0.01, "{}: centre off by {di} on average", format.name());
+            let di = mean_diff(
+                &f.image.slice(inner).to_owned(),
+                &want.slice(inner).to_owned(),
+            );
+            assert!(
+                di < 0.01,
+                "{}: centre off by {di} on average",
+                format.name()
+            );
         }
         if color == ColorMode::Rgb {
             // The red sphere stays red: R above B in the middle.
-            assert!(f.image[[24, 24, 0]] > 1.5 * f.image[[24, 24, 2]], "{}", format.name());
+            assert!(
+                f.image[[24, 24, 0]] > 1.5 * f.image[[24, 24, 2]],
+                "{}",
+                format.name()
+            );
         }
         cam.stop().await.unwrap();
     }
@@ -147,7 +188,7 @@ async fn every_pixel_format_arrives_linear_and_in_place() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn exposure_gain_and_region_reach_the_camera() {
-    let _g = one_at_a_time();
+    let _g = one_at_a_time().await;
     let (cam, panel) = sim(PixelFormat::Mono16, ColorMode::Mono, 64);
     let levels = one_led(7, 65535);
     let mut settings = CameraSettings {
@@ -169,22 +210,57 @@ async fn exposure_gain_and_region_reach_the_camera() {
     let gained = take(&settings).await;
     let p = [32, 32, 0];
     assert!(base[p] > 0.02 && base[p] < 0.4, "{}", base[p]);
-    assert!((double[p] / base[p] - 2.0).abs() < 0.01, "exposure: {} {}", double[p], base[p]);
+    assert!(
+        (double[p] / base[p] - 2.0).abs() < 0.01,
+        "exposure: {} {}",
+        double[p],
+        base[p]
+    );
     let g = 10f32.powf(0.3);
-    assert!((gained[p] / base[p] - g).abs() < 0.01, "gain: {} {}", gained[p], base[p]);
+    assert!(
+        (gained[p] / base[p] - g).abs() < 0.01,
+        "gain: {} {}",
+        gained[p],
+        base[p]
+    );
     // A region of interest: the same pixels, offset.
     settings.gain_db = 0.0;
-    settings.roi = Some(Roi { x: 8, y: 4, width: 32, height: 16 });
+    settings.roi = Some(Roi {
+        x: 8,
+        y: 4,
+        width: 32,
+        height: 16,
+    });
     let roi = take(&settings).await;
     assert_eq!(roi.dim(), (16, 32, 3));
     let d = max_diff(&roi, &base.slice(s![4..20, 8..40, ..]).to_owned());
     assert!(d <= 1.0 / 65535.0, "region off by {d}");
     // Settings the camera cannot take are refused, naming what is wrong.
     for (bad, what) in [
-        (CameraSettings { exposure_us: 5, ..CameraSettings::default() }, "exposure"),
-        (CameraSettings { gain_db: 40.0, ..CameraSettings::default() }, "gain"),
         (
-            CameraSettings { roi: Some(Roi { x: 40, y: 0, width: 32, height: 8 }), ..CameraSettings::default() },
+            CameraSettings {
+                exposure_us: 5,
+                ..CameraSettings::default()
+            },
+            "exposure",
+        ),
+        (
+            CameraSettings {
+                gain_db: 40.0,
+                ..CameraSettings::default()
+            },
+            "gain",
+        ),
+        (
+            CameraSettings {
+                roi: Some(Roi {
+                    x: 40,
+                    y: 0,
+                    width: 32,
+                    height: 8,
+                }),
+                ..CameraSettings::default()
+            },
             "does not fit",
         ),
     ] {
@@ -197,7 +273,7 @@ async fn exposure_gain_and_region_reach_the_camera() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn no_trigger_times_out_and_damaged_frames_are_never_passed_on() {
-    let _g = one_at_a_time();
+    let _g = one_at_a_time().await;
     let (cam, panel) = sim(PixelFormat::Mono16, ColorMode::Mono, 64);
     cam.configure(&CameraSettings::default()).await.unwrap();
     cam.start().await.unwrap();
@@ -217,7 +293,10 @@ async fn no_trigger_times_out_and_damaged_frames_are_never_passed_on() {
             Ok(f) => {
                 good += 1;
                 let d = max_diff(&f.image, &want);
-                assert!(d <= 1.0 / 65535.0, "a damaged frame was passed on: off by {d}");
+                assert!(
+                    d <= 1.0 / 65535.0,
+                    "a damaged frame was passed on: off by {d}"
+                );
             }
             Err(CameraError::Incomplete(_)) => damaged += 1,
             Err(CameraError::Dropped { .. }) => {
@@ -233,7 +312,10 @@ async fn no_trigger_times_out_and_damaged_frames_are_never_passed_on() {
     cam.server().set_lost_packet_ratio(0.0);
     eprintln!("good {good}, damaged {damaged}, lost {lost}, no frame {silent}");
     let stats = cam.stats().await.unwrap();
-    assert!(damaged + lost + silent > 0 && stats.incomplete + stats.lost > 0, "{stats:?}");
+    assert!(
+        damaged + lost + silent > 0 && stats.incomplete + stats.lost > 0,
+        "{stats:?}"
+    );
     assert!(good > 0);
     // Clean again: frames come through whole.
     cam.stop().await.unwrap();
@@ -244,7 +326,7 @@ async fn no_trigger_times_out_and_damaged_frames_are_never_passed_on() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_camera_that_goes_away_is_reported_and_reconnected_when_it_is_back() {
-    let _g = one_at_a_time();
+    let _g = one_at_a_time().await;
     let panel = Arc::new(FixedPanel::new(16));
     let opts = options(PixelFormat::Mono16, ColorMode::Mono, 32);
     let server = FakeServer::start(&world(), Rig::rig16(), panel.clone(), &opts).unwrap();
@@ -264,7 +346,10 @@ async fn a_camera_that_goes_away_is_reported_and_reconnected_when_it_is_back() {
     .await
     .unwrap()
     .unwrap();
-    let settings = CameraSettings { exposure_us: 5_000, ..CameraSettings::default() };
+    let settings = CameraSettings {
+        exposure_us: 5_000,
+        ..CameraSettings::default()
+    };
     cam.configure(&settings).await.unwrap();
     cam.start().await.unwrap();
     let levels = one_led(9, 65535);
@@ -289,9 +374,15 @@ async fn a_camera_that_goes_away_is_reported_and_reconnected_when_it_is_back() {
             break;
         }
     }
-    assert!(matches!(gone, Some(CameraError::Disconnected(_))), "{gone:?}");
+    assert!(
+        matches!(gone, Some(CameraError::Disconnected(_))),
+        "{gone:?}"
+    );
     // While it is away, calls fail after the reconnect timeout.
-    assert!(matches!(cam.software_trigger().await, Err(CameraError::Disconnected(_))));
+    assert!(matches!(
+        cam.software_trigger().await,
+        Err(CameraError::Disconnected(_))
+    ));
     // Plugged back in: the next call reconnects, restores the settings and the stream.
     let server = FakeServer::start(&world(), Rig::rig16(), panel.clone(), &opts).unwrap();
     cam.software_trigger().await.unwrap();

@@ -36,7 +36,10 @@ fn luma(img: &Array3<f32>) -> Array2<f32> {
 
 /// Dark frame, then one frame per LED, each LED alone: the host sets the LED, triggers,
 /// waits for the frame, turns the LED off.
-async fn software_stack(cam: &dyn Camera, lights: &dyn LightController) -> (Array2<f32>, Vec<Array2<f32>>) {
+async fn software_stack(
+    cam: &dyn Camera,
+    lights: &dyn LightController,
+) -> (Array2<f32>, Vec<Array2<f32>>) {
     cam.configure(&CameraSettings {
         exposure_us: EXPOSURE_US,
         ..CameraSettings::default()
@@ -112,7 +115,9 @@ fn least_squares(dark: &Array2<f32>, frames: &[Array2<f32>], gt: &GroundTruth) -
                     atb[r] += l[k][r] * v;
                 }
             }
-            let n: Vec<f64> = (0..3).map(|r| (0..3).map(|c| inv[r][c] * atb[c]).sum()).collect();
+            let n: Vec<f64> = (0..3)
+                .map(|r| (0..3).map(|c| inv[r][c] * atb[c]).sum())
+                .collect();
             let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt().max(1e-12);
             for c in 0..3 {
                 out[[y, x, c]] = (n[c] / len) as f32;
@@ -126,15 +131,14 @@ fn invert(m: [[f64; 3]; 3]) -> [[f64; 3]; 3] {
     let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
         - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
         + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
-    let mut r = [[0.0; 3]; 3];
-    for i in 0..3 {
-        for j in 0..3 {
+    // The adjugate's entries are cofactors of the transposed position.
+    std::array::from_fn(|i| {
+        std::array::from_fn(|j| {
             let (a, b) = ((j + 1) % 3, (j + 2) % 3);
             let (c, d) = ((i + 1) % 3, (i + 2) % 3);
-            r[i][j] = (m[a][c] * m[b][d] - m[a][d] * m[b][c]) / det;
-        }
-    }
-    r
+            (m[a][c] * m[b][d] - m[a][d] * m[b][c]) / det
+        })
+    })
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -168,7 +172,8 @@ async fn normals_over_gige_match_the_simulated_camera_within_half_a_degree() {
     simcam.attach(&controller);
     let gt = simcam.ground_truth();
     let (dark, frames) = software_stack(simcam.as_ref(), lights.as_ref()).await;
-    let sim_err = ErrorStats::compare(&least_squares(&dark, &frames, &gt), &gt.normals, &gt.mask).unwrap();
+    let sim_err =
+        ErrorStats::compare(&least_squares(&dark, &frames, &gt), &gt.normals, &gt.mask).unwrap();
 
     // Over GigE Vision.
     let started = Instant::now();
@@ -215,14 +220,24 @@ async fn normals_over_gige_match_the_simulated_camera_within_half_a_degree() {
         gt.mask.iter().filter(|m| **m).count(),
         17.0 / software_time.as_secs_f64()
     );
-    assert!(sim_err.mean_deg < 30.0, "least squares failed outright: {sim_err:?}");
-    assert!((gige_err.mean_deg - sim_err.mean_deg).abs() < 0.5, "{gige_err:?} vs {sim_err:?}");
-    assert!((hw_err.mean_deg - sim_err.mean_deg).abs() < 0.5, "{hw_err:?} vs {sim_err:?}");
+    assert!(
+        sim_err.mean_deg < 30.0,
+        "least squares failed outright: {sim_err:?}"
+    );
+    assert!(
+        (gige_err.mean_deg - sim_err.mean_deg).abs() < 0.5,
+        "{gige_err:?} vs {sim_err:?}"
+    );
+    assert!(
+        (hw_err.mean_deg - sim_err.mean_deg).abs() < 0.5,
+        "{hw_err:?} vs {sim_err:?}"
+    );
     assert_eq!((stats.incomplete, stats.lost), (0, 0));
     // Frames are not interchangeable: a stack with two LEDs swapped is visibly worse.
     let mut swapped = gframes.clone();
     swapped.swap(0, 8);
-    let bad = ErrorStats::compare(&least_squares(&gdark, &swapped, &gt), &gt.normals, &gt.mask).unwrap();
+    let bad =
+        ErrorStats::compare(&least_squares(&gdark, &swapped, &gt), &gt.normals, &gt.mask).unwrap();
     assert!(bad.mean_deg > gige_err.mean_deg + 2.0, "{bad:?}");
     lights.shutdown().await.unwrap();
 }

@@ -80,7 +80,9 @@ fn patient() -> SerialOptions {
 
 async fn open(config: GpioConfig, options: SerialOptions) -> (Arc<GpioLights>, FakeBoard) {
     let board = FakeBoard::default();
-    let lights = GpioLights::open_with(board.clone(), &config, options).await.unwrap();
+    let lights = GpioLights::open_with(board.clone(), &config, options)
+        .await
+        .unwrap();
     (lights, board)
 }
 
@@ -156,9 +158,11 @@ async fn the_thermal_limit_turns_a_held_led_off() {
     let mut events = lights.events();
     let t = Instant::now();
     lights.set_led(2, 65535).await.unwrap();
-    eventually("LED 2 off by the on-time limit", Duration::from_secs(3), || {
-        board.lit().is_empty()
-    })
+    eventually(
+        "LED 2 off by the on-time limit",
+        Duration::from_secs(3),
+        || board.lit().is_empty(),
+    )
     .await;
     assert!(t.elapsed() >= 150 * MS);
     let fault = tokio::time::timeout(Duration::from_secs(2), async {
@@ -184,7 +188,10 @@ async fn the_watchdog_turns_everything_off_when_the_daemon_goes_quiet() {
     let t = Instant::now();
     lights.set_led(5, 65535).await.unwrap();
     assert_eq!(board.lit(), vec![5]);
-    eventually("watchdog", Duration::from_secs(3), || board.lit().is_empty()).await;
+    eventually("watchdog", Duration::from_secs(3), || {
+        board.lit().is_empty()
+    })
+    .await;
     assert!(t.elapsed() >= 100 * MS);
 }
 
@@ -210,16 +217,51 @@ async fn dropping_the_last_handle_or_killing_leaves_every_pin_dark() {
 fn pin_maps_are_checked() {
     assert!(GpioConfig::default().check().is_ok());
     for (config, what) in [
-        (GpioConfig { leds: vec![], ..GpioConfig::default() }, "0 LEDs"),
-        (GpioConfig { leds: (0..17).collect(), trigger: None, input: None, ..GpioConfig::default() }, "17 LEDs"),
-        (GpioConfig { leds: vec![4, 16], ..GpioConfig::default() }, "BCM 16 is used twice"),
-        (GpioConfig { leds: vec![4, 30], ..GpioConfig::default() }, "BCM 30"),
-        (GpioConfig { pwm_hz: 0.5, ..GpioConfig::default() }, "pwm_hz"),
+        (
+            GpioConfig {
+                leds: vec![],
+                ..GpioConfig::default()
+            },
+            "0 LEDs",
+        ),
+        (
+            GpioConfig {
+                leds: (0..17).collect(),
+                trigger: None,
+                input: None,
+                ..GpioConfig::default()
+            },
+            "17 LEDs",
+        ),
+        (
+            GpioConfig {
+                leds: vec![4, 16],
+                ..GpioConfig::default()
+            },
+            "BCM 16 is used twice",
+        ),
+        (
+            GpioConfig {
+                leds: vec![4, 30],
+                ..GpioConfig::default()
+            },
+            "BCM 30",
+        ),
+        (
+            GpioConfig {
+                pwm_hz: 0.5,
+                ..GpioConfig::default()
+            },
+            "pwm_hz",
+        ),
     ] {
         let e = config.check().unwrap_err().to_string();
         assert!(e.contains(what), "{e}");
     }
     let parsed: GpioConfig = toml::from_str("leds = [4, 5, 6]\ntrigger = 16\n").unwrap();
-    assert_eq!((parsed.leds.len(), parsed.trigger, parsed.input), (3, Some(16), None));
+    assert_eq!(
+        (parsed.leds.len(), parsed.trigger, parsed.input),
+        (3, Some(16), None)
+    );
     assert!(toml::from_str::<GpioConfig>("leds = [4]\npins = 3\n").is_err());
 }

@@ -72,31 +72,63 @@ async fn software_and_hardware_triggers_give_the_right_frames() {
     cam.stop().await.unwrap();
     cam.pulse(&led(3));
     cam.start().await.unwrap();
-    assert!(cam.next_frame(Duration::from_millis(50)).await.is_err(), "pulses while stopped are not frames");
+    assert!(
+        cam.next_frame(Duration::from_millis(50)).await.is_err(),
+        "pulses while stopped are not frames"
+    );
 }
 
 #[tokio::test]
 async fn regions_crop_frames_and_ground_truth_and_bad_settings_are_refused() {
     let (cam, panel) = cam();
-    let roi = Roi { x: 4, y: 8, width: 16, height: 12 };
-    cam.configure(&CameraSettings { roi: Some(roi), ..CameraSettings::default() })
-        .await
-        .unwrap();
+    let roi = Roi {
+        x: 4,
+        y: 8,
+        width: 16,
+        height: 12,
+    };
+    cam.configure(&CameraSettings {
+        roi: Some(roi),
+        ..CameraSettings::default()
+    })
+    .await
+    .unwrap();
     cam.start().await.unwrap();
     panel.set(&led(0));
     cam.software_trigger().await.unwrap();
     let f = cam.next_frame(Duration::from_secs(5)).await.unwrap();
     assert_eq!(f.image.dim(), (12, 16, 3));
     let full = cam.sim().capture_with_levels(&led(0)).image;
-    assert!((&f.image - &full.slice(s![8..20, 4..20, ..])).iter().all(|d| d.abs() < 1e-6));
+    assert!(
+        (&f.image - &full.slice(s![8..20, 4..20, ..]))
+            .iter()
+            .all(|d| d.abs() < 1e-6)
+    );
     let gt = cam.ground_truth();
     assert_eq!((gt.normals.dim(), gt.mask.dim()), ((12, 16, 3), (12, 16)));
     cam.stop().await.unwrap();
     for bad in [
-        CameraSettings { gain_db: 3.0, ..CameraSettings::default() },
-        CameraSettings { exposure_us: 0, ..CameraSettings::default() },
-        CameraSettings { roi: Some(Roi { x: 20, y: 0, width: 16, height: 4 }), ..CameraSettings::default() },
+        CameraSettings {
+            gain_db: 3.0,
+            ..CameraSettings::default()
+        },
+        CameraSettings {
+            exposure_us: 0,
+            ..CameraSettings::default()
+        },
+        CameraSettings {
+            roi: Some(Roi {
+                x: 20,
+                y: 0,
+                width: 16,
+                height: 4,
+            }),
+            ..CameraSettings::default()
+        },
     ] {
-        assert!(matches!(cam.configure(&bad).await, Err(CameraError::Config(_))), "{bad:?}");
+        assert!(
+            matches!(cam.configure(&bad).await, Err(CameraError::Config(_))),
+            "{bad:?}"
+        );
     }
 }

@@ -26,7 +26,10 @@ async fn frames_after_a_trigger_come_from_the_device() {
         trigger: TriggerMode::Hardware,
         ..CameraSettings::default()
     };
-    assert!(matches!(cam.configure(&hw).await, Err(CameraError::Config(_))));
+    assert!(matches!(
+        cam.configure(&hw).await,
+        Err(CameraError::Config(_))
+    ));
     match cam.configure(&CameraSettings::default()).await {
         Ok(()) => {}
         // vivid's webcam input has no manual exposure: say so rather than fail.
@@ -40,7 +43,10 @@ async fn frames_after_a_trigger_come_from_the_device() {
     for _ in 0..3 {
         cam.software_trigger().await.unwrap();
         let f = cam.next_frame(Duration::from_secs(3)).await.unwrap();
-        assert_eq!(f.image.dim(), (info.height as usize, info.width as usize, 3));
+        assert_eq!(
+            f.image.dim(),
+            (info.height as usize, info.width as usize, 3)
+        );
         assert!(f.image.iter().all(|v| (0.0..=1.0).contains(v)));
     }
     cam.stop().await.unwrap();

@@ -387,11 +387,7 @@ pub fn to_linear(
         PixelFormat::Bayer { cfa, bits } => {
             let sample = |x: usize, y: usize| -> f32 {
                 let r = row(y);
-                let v = if bits <= 8 {
-                    r[x] as f32
-                } else {
-                    u16_at(r, x)
-                };
+                let v = if bits <= 8 { r[x] as f32 } else { u16_at(r, x) };
                 v * scale
             };
             demosaic(w, h, cfa, sample, out_s);

@@ -55,9 +55,14 @@ impl UvcFormat {
 
     /// The format with this fourcc, if it is one we read.
     pub fn from_fourcc(f: [u8; 4]) -> Option<UvcFormat> {
-        [UvcFormat::Y16, UvcFormat::Grey, UvcFormat::Yuyv, UvcFormat::Mjpeg]
-            .into_iter()
-            .find(|u| u.fourcc() == f)
+        [
+            UvcFormat::Y16,
+            UvcFormat::Grey,
+            UvcFormat::Yuyv,
+            UvcFormat::Mjpeg,
+        ]
+        .into_iter()
+        .find(|u| u.fourcc() == f)
     }
 }
 
@@ -79,8 +84,18 @@ pub fn choose_format(
     size: Option<(u32, u32)>,
 ) -> Result<Offer, CameraError> {
     let order: &[UvcFormat] = match color {
-        ColorMode::Rgb => &[UvcFormat::Yuyv, UvcFormat::Y16, UvcFormat::Grey, UvcFormat::Mjpeg],
-        ColorMode::Mono => &[UvcFormat::Y16, UvcFormat::Grey, UvcFormat::Yuyv, UvcFormat::Mjpeg],
+        ColorMode::Rgb => &[
+            UvcFormat::Yuyv,
+            UvcFormat::Y16,
+            UvcFormat::Grey,
+            UvcFormat::Mjpeg,
+        ],
+        ColorMode::Mono => &[
+            UvcFormat::Y16,
+            UvcFormat::Grey,
+            UvcFormat::Yuyv,
+            UvcFormat::Mjpeg,
+        ],
     };
     for &f in order {
         let mut of_f: Vec<&Offer> = offers.iter().filter(|o| o.format == f).collect();
@@ -233,7 +248,11 @@ pub fn plan_controls(
         }
         None => {}
     }
-    for id in [cid::EXPOSURE_AUTO_PRIORITY, cid::AUTOGAIN, cid::AUTO_WHITE_BALANCE] {
+    for id in [
+        cid::EXPOSURE_AUTO_PRIORITY,
+        cid::AUTOGAIN,
+        cid::AUTO_WHITE_BALANCE,
+    ] {
         if let Some(c) = find(id) {
             writes.push((id, c.min.max(0)));
         }
@@ -257,7 +276,7 @@ pub fn plan_controls(
     }
     writes.push((e.id, want));
     match (find(cid::GAIN), settings.gain_db, options.gain_steps_per_db) {
-        (Some(g), db, _) if db == 0.0 => writes.push((g.id, g.min)),
+        (Some(g), 0.0, _) => writes.push((g.id, g.min)),
         (Some(g), db, Some(per_db)) => {
             let v = snap(g, g.min + (db as f64 * per_db).round() as i64);
             if v < g.min || v > g.max {
@@ -279,7 +298,10 @@ pub fn plan_controls(
         (None, _, _) => {}
     }
     if let Some(c) = find(cid::WHITE_BALANCE_TEMPERATURE) {
-        let k = options.white_balance_k.unwrap_or(c.default).clamp(c.min, c.max);
+        let k = options
+            .white_balance_k
+            .unwrap_or(c.default)
+            .clamp(c.min, c.max);
         writes.push((c.id, snap(c, k)));
     }
     Ok(ControlPlan {
@@ -430,7 +452,11 @@ mod tests {
         assert_eq!(plan.writes[pos(cid::BACKLIGHT_COMPENSATION)].1, 0);
         assert!(pos(cid::EXPOSURE_AUTO) < pos(cid::EXPOSURE_ABSOLUTE));
         assert!(pos(cid::AUTO_WHITE_BALANCE) < pos(cid::WHITE_BALANCE_TEMPERATURE));
-        assert_eq!(plan.writes[pos(cid::EXPOSURE_ABSOLUTE)].1, 200, "100 us units");
+        assert_eq!(
+            plan.writes[pos(cid::EXPOSURE_ABSOLUTE)].1,
+            200,
+            "100 us units"
+        );
         assert_eq!(plan.exposure, Duration::from_millis(20));
         assert_eq!(plan.writes[pos(cid::GAIN)].1, 0, "0 dB is the least gain");
         assert_eq!(plan.writes[pos(cid::WHITE_BALANCE_TEMPERATURE)].1, 4000);
@@ -470,12 +496,23 @@ mod tests {
             .into_iter()
             .filter(|c| c.id != cid::EXPOSURE_ABSOLUTE)
             .collect();
-        let e = plan_controls(&no_manual, &CameraSettings::default(), &UvcOptions::default())
-            .unwrap_err();
+        let e = plan_controls(
+            &no_manual,
+            &CameraSettings::default(),
+            &UvcOptions::default(),
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("no manual exposure"), "{e}");
         let mut auto_only = webcam();
         auto_only[0].min = 2;
-        assert!(plan_controls(&auto_only, &CameraSettings::default(), &UvcOptions::default()).is_err());
+        assert!(
+            plan_controls(
+                &auto_only,
+                &CameraSettings::default(),
+                &UvcOptions::default()
+            )
+            .is_err()
+        );
     }
 
     #[test]

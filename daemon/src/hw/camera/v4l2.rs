@@ -98,7 +98,9 @@ impl V4l2Camera {
         fmt.height = offer.height;
         fmt.fourcc = FourCC::new(&offer.format.fourcc());
         let got = dev.set_format(&fmt).map_err(|e| io_err("set format", e))?;
-        if got.fourcc.repr != offer.format.fourcc() || (got.width, got.height) != (offer.width, offer.height) {
+        if got.fourcc.repr != offer.format.fourcc()
+            || (got.width, got.height) != (offer.width, offer.height)
+        {
             return Err(CameraError::Config(format!(
                 "asked for {:?} {}x{}, the driver gave {} {}x{}",
                 offer.format, offer.width, offer.height, got.fourcc, got.width, got.height
@@ -117,7 +119,9 @@ impl V4l2Camera {
             serial: path.display().to_string(),
             width: got.width,
             height: got.height,
-            pixel_format: String::from_utf8_lossy(&offer.format.fourcc()).trim().to_owned(),
+            pixel_format: String::from_utf8_lossy(&offer.format.fourcc())
+                .trim()
+                .to_owned(),
             hardware_trigger: false,
         };
         info!(device = %path.display(), format = %info.pixel_format, width = got.width, height = got.height, ?interval, "UVC camera open");
@@ -163,7 +167,10 @@ impl V4l2Camera {
 impl Drop for V4l2Camera {
     fn drop(&mut self) {
         let (tx, _) = mpsc::channel();
-        drop(std::mem::replace(self.ops.get_mut().expect("camera ops"), tx));
+        drop(std::mem::replace(
+            self.ops.get_mut().expect("camera ops"),
+            tx,
+        ));
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }
@@ -272,10 +279,13 @@ impl Worker {
 
     fn start(&mut self) -> Result<(), CameraError> {
         if !self.configured {
-            return Err(CameraError::Config("configure the camera before start".into()));
+            return Err(CameraError::Config(
+                "configure the camera before start".into(),
+            ));
         }
-        let mut stream = MmapStream::with_buffers(&self.dev, Type::VideoCapture, self.options.buffers.max(2))
-            .map_err(|e| io_err("stream", e))?;
+        let mut stream =
+            MmapStream::with_buffers(&self.dev, Type::VideoCapture, self.options.buffers.max(2))
+                .map_err(|e| io_err("stream", e))?;
         stream.set_timeout(Duration::from_secs(2));
         // The first dequeue queues every buffer and turns streaming on.
         stream.next().map_err(|e| io_err("stream start", e))?;
@@ -328,7 +338,10 @@ impl Worker {
             } else {
                 StampSource::EndOfFrame
             };
-            if !self.filter.accept(stamp, source, self.exposure, self.interval) {
+            if !self
+                .filter
+                .accept(stamp, source, self.exposure, self.interval)
+            {
                 continue;
             }
             let used = (meta.bytesused as usize).min(data.len());
@@ -337,7 +350,9 @@ impl Worker {
                 self.format,
                 self.size,
                 self.stride,
-                self.options.transfer.unwrap_or(uvc::default_transfer(self.format)),
+                self.options
+                    .transfer
+                    .unwrap_or(uvc::default_transfer(self.format)),
                 self.options.color,
             )?;
             let image = match self.roi {
@@ -385,8 +400,14 @@ pub fn decode(
                     "MJPEG frame is {dw}x{dh}, not {w}x{h}"
                 )));
             }
-            convert::to_linear(&rgb, RawLayout::packed(PixelFormat::Rgb8, w, h), transfer, color, &mut out)
-                .map_err(incomplete)?;
+            convert::to_linear(
+                &rgb,
+                RawLayout::packed(PixelFormat::Rgb8, w, h),
+                transfer,
+                color,
+                &mut out,
+            )
+            .map_err(incomplete)?;
         }
         f => {
             let pf = match f {
@@ -447,13 +468,42 @@ mod tests {
         jpeg_encoder::Encoder::new(&mut jpeg, 95)
             .encode(&pixels, w as u16, h as u16, jpeg_encoder::ColorType::Rgb)
             .unwrap();
-        let img = decode(&jpeg, UvcFormat::Mjpeg, (w, h), 0, Transfer::Srgb, convert::ColorMode::Rgb).unwrap();
+        let img = decode(
+            &jpeg,
+            UvcFormat::Mjpeg,
+            (w, h),
+            0,
+            Transfer::Srgb,
+            convert::ColorMode::Rgb,
+        )
+        .unwrap();
         let want = convert::srgb_to_linear(128.0 / 255.0);
-        assert!(img.iter().all(|v| (v - want).abs() < 0.01), "{:?}", img[[0, 0, 0]]);
+        assert!(
+            img.iter().all(|v| (v - want).abs() < 0.01),
+            "{:?}",
+            img[[0, 0, 0]]
+        );
         // The wrong size or a truncated frame is refused.
-        assert!(decode(&jpeg, UvcFormat::Mjpeg, (8, 8), 0, Transfer::Srgb, convert::ColorMode::Rgb).is_err());
+        assert!(
+            decode(
+                &jpeg,
+                UvcFormat::Mjpeg,
+                (8, 8),
+                0,
+                Transfer::Srgb,
+                convert::ColorMode::Rgb
+            )
+            .is_err()
+        );
         assert!(matches!(
-            decode(&jpeg[..jpeg.len() / 3], UvcFormat::Mjpeg, (w, h), 0, Transfer::Srgb, convert::ColorMode::Rgb),
+            decode(
+                &jpeg[..jpeg.len() / 3],
+                UvcFormat::Mjpeg,
+                (w, h),
+                0,
+                Transfer::Srgb,
+                convert::ColorMode::Rgb
+            ),
             Err(CameraError::Incomplete(_))
         ));
     }
@@ -461,8 +511,26 @@ mod tests {
     #[test]
     fn packed_formats_decode_through_the_shared_conversions() {
         let raw: Vec<u8> = (0..4u16).flat_map(|v| (v * 20000).to_le_bytes()).collect();
-        let img = decode(&raw, UvcFormat::Y16, (2, 2), 4, Transfer::Linear, convert::ColorMode::Mono).unwrap();
+        let img = decode(
+            &raw,
+            UvcFormat::Y16,
+            (2, 2),
+            4,
+            Transfer::Linear,
+            convert::ColorMode::Mono,
+        )
+        .unwrap();
         assert!((img[[1, 1, 0]] - 60000.0 / 65535.0).abs() < 1e-6);
-        assert!(decode(&raw[..6], UvcFormat::Y16, (2, 2), 4, Transfer::Linear, convert::ColorMode::Mono).is_err());
+        assert!(
+            decode(
+                &raw[..6],
+                UvcFormat::Y16,
+                (2, 2),
+                4,
+                Transfer::Linear,
+                convert::ColorMode::Mono
+            )
+            .is_err()
+        );
     }
 }

@@ -112,7 +112,13 @@ impl Fill {
     }
 
     /// Renders one frame into `buffer`.
-    fn fill(&self, buffer: *mut aravis_sys::ArvBuffer, exposure_us: u32, gain: u32, pixel_format: u32) {
+    fn fill(
+        &self,
+        buffer: *mut aravis_sys::ArvBuffer,
+        exposure_us: u32,
+        gain: u32,
+        pixel_format: u32,
+    ) {
         let levels = if self.hardware.load(Ordering::SeqCst) {
             let mut pulses = self.pulses.lock().expect("pulses");
             let levels = pulses.pop_front().unwrap_or_else(|| self.panel.levels());
@@ -148,7 +154,11 @@ impl Fill {
             if p.is_null() {
                 return;
             }
-            (w, h, std::slice::from_raw_parts_mut(p, format.row_bytes(w) * h))
+            (
+                w,
+                h,
+                std::slice::from_raw_parts_mut(p, format.row_bytes(w) * h),
+            )
         };
         let (x0, y0) = (
             self.register(reg::OFFSET_X) as usize,
@@ -309,7 +319,10 @@ impl FakeServer {
         if !fill.hardware.load(Ordering::SeqCst) {
             return;
         }
-        fill.pulses.lock().expect("pulses").push_back(levels.to_vec());
+        fill.pulses
+            .lock()
+            .expect("pulses")
+            .push_back(levels.to_vec());
         // SAFETY: see `Fill`'s `Send` impl.
         unsafe { aravis_sys::arv_fake_camera_write_register(fill.fake, reg::TRIGGER_SOFTWARE, 1) };
     }
@@ -431,10 +444,10 @@ impl Camera for AravisSim {
 
     async fn configure(&self, settings: &CameraSettings) -> Result<(), CameraError> {
         self.camera.configure(settings).await?;
-        self.server.fill().hardware.store(
-            settings.trigger == TriggerMode::Hardware,
-            Ordering::SeqCst,
-        );
+        self.server
+            .fill()
+            .hardware
+            .store(settings.trigger == TriggerMode::Hardware, Ordering::SeqCst);
         Ok(())
     }
 

@@ -142,7 +142,9 @@ pub(crate) fn resolve(selector: Option<&str>) -> Result<(String, String), Camera
         (Some(d), _) => Ok((d.id.clone(), d.address.clone())),
         // An address aravis did not discover (another subnet, discovery blocked): aravis
         // can still open a GigE camera by its IP.
-        (None, Some(s)) if s.parse::<std::net::Ipv4Addr>().is_ok() => Ok((s.to_owned(), s.to_owned())),
+        (None, Some(s)) if s.parse::<std::net::Ipv4Addr>().is_ok() => {
+            Ok((s.to_owned(), s.to_owned()))
+        }
         (None, _) => {
             let seen: Vec<String> = found.iter().map(|d| d.id.clone()).collect();
             Err(CameraError::Disconnected(format!(
@@ -195,7 +197,10 @@ impl AravisCamera {
     /// Opens the camera `selector` names (see [`resolve`]; `None`: the first found), reads
     /// its identity and picks a pixel format. Blocks while aravis connects (well under a
     /// second on a LAN); call it from `spawn_blocking` in async code.
-    pub fn open(selector: Option<&str>, options: AravisOptions) -> Result<AravisCamera, CameraError> {
+    pub fn open(
+        selector: Option<&str>,
+        options: AravisOptions,
+    ) -> Result<AravisCamera, CameraError> {
         let (id, address) = resolve(selector)?;
         let (info, worker) = worker::Worker::open(id, address, options)?;
         let (tx, rx) = mpsc::channel();
@@ -231,7 +236,10 @@ impl Drop for AravisCamera {
     fn drop(&mut self) {
         // Closing the channel ends the worker, which stops acquisition and closes the camera.
         let (tx, _) = mpsc::channel();
-        drop(std::mem::replace(self.ops.get_mut().expect("camera ops"), tx));
+        drop(std::mem::replace(
+            self.ops.get_mut().expect("camera ops"),
+            tx,
+        ));
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }

@@ -90,7 +90,8 @@ impl Worker {
             .dup_available_trigger_sources()
             .map(|v| v.iter().map(|s| s.to_string()).collect())
             .unwrap_or_default();
-        let name = |r: Result<glib::GString, glib::Error>| r.map(|s| s.to_string()).unwrap_or_default();
+        let name =
+            |r: Result<glib::GString, glib::Error>| r.map(|s| s.to_string()).unwrap_or_default();
         let info = CameraInfo {
             driver: "aravis".into(),
             model: format!("{} {}", name(cam.vendor_name()), name(cam.model_name()))
@@ -103,7 +104,7 @@ impl Worker {
             width: sw as u32,
             height: sh as u32,
             pixel_format: format.name().into(),
-            hardware_trigger: sources.iter().any(|s| *s == options.trigger_source),
+            hardware_trigger: sources.contains(&options.trigger_source),
         };
         let mut worker = Worker {
             id,
@@ -238,7 +239,9 @@ impl Worker {
             }
             cam.set_gain(g).map_err(|e| config("gain", e))?;
         } else if s.gain_db != 0.0 {
-            return Err(CameraError::Config("this camera has no gain control".into()));
+            return Err(CameraError::Config(
+                "this camera has no gain control".into(),
+            ));
         }
         let (x, y, w, h) = match s.roi {
             Some(r) => (r.x, r.y, r.width, r.height),
@@ -271,7 +274,9 @@ impl Worker {
 
     fn start(&mut self) -> Result<(), CameraError> {
         if self.settings.is_none() {
-            return Err(CameraError::Config("configure the camera before start".into()));
+            return Err(CameraError::Config(
+                "configure the camera before start".into(),
+            ));
         }
         self.ensure()?;
         self.begin()
@@ -400,16 +405,24 @@ impl Worker {
         let data = unsafe {
             let p = aravis_sys::arv_buffer_get_image_data(buf.to_glib_none().0, &mut size);
             if p.is_null() {
-                return Err(CameraError::Incomplete("a buffer without image data".into()));
+                return Err(CameraError::Incomplete(
+                    "a buffer without image data".into(),
+                ));
             }
             std::slice::from_raw_parts(p as *const u8, size.min(payload))
         };
         let mut image = Array3::zeros((h, w, 3));
-        convert::to_linear(data, layout, Transfer::Linear, self.options.color, &mut image)
-            .map_err(|e| {
-                self.stats.incomplete += 1;
-                CameraError::Incomplete(e.to_string())
-            })?;
+        convert::to_linear(
+            data,
+            layout,
+            Transfer::Linear,
+            self.options.color,
+            &mut image,
+        )
+        .map_err(|e| {
+            self.stats.incomplete += 1;
+            CameraError::Incomplete(e.to_string())
+        })?;
         Ok(Frame {
             image,
             frame_id: buf.frame_id(),
@@ -475,13 +488,8 @@ impl Worker {
                         Some(s) => self.apply(&s),
                         None => Ok(()),
                     });
-                    let restored = restored.and_then(|()| {
-                        if self.running {
-                            self.begin()
-                        } else {
-                            Ok(())
-                        }
-                    });
+                    let restored =
+                        restored.and_then(|()| if self.running { self.begin() } else { Ok(()) });
                     match restored {
                         Ok(()) => {
                             self.stats.reconnects += 1;

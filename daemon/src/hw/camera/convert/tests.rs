@@ -289,7 +289,12 @@ fn rgb_to_ycbcr(rgb: [f32; 3]) -> [u8; 3] {
 
 #[test]
 fn yuyv_decodes_to_the_colours_encoded_and_undoes_srgb() {
-    let colours = [[0.9f32, 0.3, 0.1], [0.2, 0.6, 0.8], [1.0, 1.0, 1.0], [0.0; 3]];
+    let colours = [
+        [0.9f32, 0.3, 0.1],
+        [0.2, 0.6, 0.8],
+        [1.0, 1.0, 1.0],
+        [0.0; 3],
+    ];
     let mut raw = Vec::new();
     for pair in colours.chunks(2) {
         let a = rgb_to_ycbcr(pair[0]);
@@ -317,7 +322,10 @@ fn yuyv_decodes_to_the_colours_encoded_and_undoes_srgb() {
         Transfer::Srgb,
         ColorMode::Mono,
     );
-    assert!((out[[0, 1, 0]] - srgb_to_linear(0.5)).abs() < 0.01, "{out:?}");
+    assert!(
+        (out[[0, 1, 0]] - srgb_to_linear(0.5)).abs() < 0.01,
+        "{out:?}"
+    );
 }
 
 #[test]

@@ -109,13 +109,18 @@ impl GpioConfig {
     pub fn check(&self) -> Result<(), LightError> {
         let bad = |m: String| Err(LightError::InvalidSequence(format!("GPIO pin map: {m}")));
         if self.leds.is_empty() || self.leds.len() > MAX_LEDS {
-            return bad(format!("{} LEDs; 1 to {MAX_LEDS} are supported", self.leds.len()));
+            return bad(format!(
+                "{} LEDs; 1 to {MAX_LEDS} are supported",
+                self.leds.len()
+            ));
         }
         let mut all: Vec<u8> = self.leds.clone();
         all.extend(self.trigger);
         all.extend(self.input);
         if let Some(p) = all.iter().find(|p| **p > 27) {
-            return bad(format!("BCM {p} is not a Raspberry Pi header GPIO (0 to 27)"));
+            return bad(format!(
+                "BCM {p} is not a Raspberry Pi header GPIO (0 to 27)"
+            ));
         }
         let mut sorted = all.clone();
         sorted.sort_unstable();
@@ -123,7 +128,10 @@ impl GpioConfig {
             return bad(format!("BCM {} is used twice", w[0]));
         }
         if !(self.pwm_hz == 0.0 || (1.0..=20_000.0).contains(&self.pwm_hz)) {
-            return bad(format!("pwm_hz {} is outside 1..=20000 (or 0 for on/off)", self.pwm_hz));
+            return bad(format!(
+                "pwm_hz {} is outside 1..=20000 (or 0 for on/off)",
+                self.pwm_hz
+            ));
         }
         if self.max_on_ms == 0 || self.max_duty_permille == 0 || self.max_duty_permille > 1000 {
             return bad("max_on_ms must be above 0 and max_duty_permille in 1..=1000".into());
@@ -270,7 +278,11 @@ impl GpioLights {
 /// Forces the board dark on SIGINT, SIGTERM or SIGHUP, for as long as it lives.
 fn watch_signals(kill: Weak<dyn KillSwitch>) {
     use tokio::signal::unix::{SignalKind, signal};
-    for kind in [SignalKind::interrupt(), SignalKind::terminate(), SignalKind::hangup()] {
+    for kind in [
+        SignalKind::interrupt(),
+        SignalKind::terminate(),
+        SignalKind::hangup(),
+    ] {
         let mut stream = match signal(kind) {
             Ok(s) => s,
             Err(e) => {

@@ -120,14 +120,25 @@ impl LedOutputs for RppalBoard {
         } else {
             level
         };
-        self.shared.outputs.lock().expect("gpio pins").led(led, level);
+        self.shared
+            .outputs
+            .lock()
+            .expect("gpio pins")
+            .led(led, level);
     }
 }
 
 impl TriggerOutput for RppalBoard {
     fn set_trigger(&mut self, high: bool) {
         let high = high && !self.shared.killed.load(Ordering::SeqCst);
-        if let Some(t) = self.shared.outputs.lock().expect("gpio pins").trigger.as_mut() {
+        if let Some(t) = self
+            .shared
+            .outputs
+            .lock()
+            .expect("gpio pins")
+            .trigger
+            .as_mut()
+        {
             if high {
                 t.set_high();
             } else {
