@@ -362,6 +362,8 @@ pub struct AravisSim {
     // Field order: the host side closes before the fake stops.
     camera: AravisCamera,
     server: Arc<FakeServer>,
+    /// A new stream (after `configure`) gets one throwaway frame at its first start.
+    prime: AtomicBool,
 }
 
 /// Starts aravis's fake GigE Vision camera on 127.0.0.1 serving `world` as lit by `rig`'s
@@ -397,7 +399,11 @@ pub fn open_sim(
             ..AravisOptions::default()
         },
     )?;
-    Ok(AravisSim { camera, server })
+    Ok(AravisSim {
+        camera,
+        server,
+        prime: AtomicBool::new(true),
+    })
 }
 
 impl AravisSim {
@@ -444,6 +450,7 @@ impl Camera for AravisSim {
 
     async fn configure(&self, settings: &CameraSettings) -> Result<(), CameraError> {
         self.camera.configure(settings).await?;
+        self.prime.store(true, Ordering::SeqCst);
         self.server
             .fill()
             .hardware
@@ -453,7 +460,23 @@ impl Camera for AravisSim {
 
     async fn start(&self) -> Result<(), CameraError> {
         self.server.fill().pulses.lock().expect("pulses").clear();
-        self.camera.start().await
+        self.camera.start().await?;
+        // aravis sizes the stream socket's buffer when a frame's first packet arrives, so
+        // the first frame of a stream meets the kernel's default buffer (rmem_default); on
+        // a busy machine a large first frame overflows it. One throwaway frame here.
+        if self.prime.swap(false, Ordering::SeqCst) {
+            let fill = self.server.fill();
+            let hardware = fill.hardware.swap(false, Ordering::SeqCst);
+            let primed = match self.camera.software_trigger().await {
+                Ok(()) => self.camera.next_frame(Duration::from_secs(2)).await.map(|_| ()),
+                Err(e) => Err(e),
+            };
+            fill.hardware.store(hardware, Ordering::SeqCst);
+            if let Err(e) = primed {
+                warn!("the first frame of the stream was lost ({e}); going on");
+            }
+        }
+        Ok(())
     }
 
     async fn software_trigger(&self) -> Result<(), CameraError> {

@@ -192,7 +192,8 @@ impl Worker {
                     .map_err(|e| config("packet size", e))?,
                 None if self.loopback => {
                     // Loopback has no MTU to find; large packets keep the fake's thread light.
-                    let _ = cam.gv_set_packet_size(8192);
+                    cam.gv_set_packet_size_adjustment(aravis::GvPacketSizeAdjustment::Never);
+                    let _ = cam.gv_set_packet_size(32768);
                 }
                 None => {
                     if let Err(e) = cam.gv_auto_packet_size() {
@@ -312,15 +313,15 @@ impl Worker {
             && let Ok(gv) = stream.clone().downcast::<aravis::GvStream>()
         {
             // Loopback drops what the socket cannot hold: room for several frames (the
-            // kernel caps it at net.core.rmem_max), and patience for a busy machine.
-            if payload >= 1 << 20 {
-                gv.set_socket_buffer(GvStreamSocketBuffer::Auto);
-            } else {
-                gv.set_socket_buffer(GvStreamSocketBuffer::Fixed);
-                gv.set_socket_buffer_size((4 * payload).max(1 << 20) as i32);
-            }
+            // kernel caps it at net.core.rmem_max), and patience for a busy machine. The
+            // stream thread reads the socket options when it starts, and it started with
+            // the stream: restart it, or the first frame meets the default buffer.
+            gv.set_socket_buffer(GvStreamSocketBuffer::Fixed);
+            gv.set_socket_buffer_size((4 * payload).max(1 << 20).min(i32::MAX as usize) as i32);
             gv.set_packet_timeout(200_000);
             gv.set_frame_retention(1_000_000);
+            stream.stop_thread(false);
+            stream.start_thread();
         }
         for _ in 0..self.options.buffers.max(2) {
             stream.push_buffer(aravis::Buffer::new_allocate(payload));
