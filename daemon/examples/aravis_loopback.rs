@@ -24,7 +24,11 @@ async fn main() -> Result<(), Box<dyn std::error::Error>> {
         (256, PixelFormat::Mono16, ColorMode::Mono),
         (512, PixelFormat::Mono16, ColorMode::Mono),
         (512, PixelFormat::Rgb8, ColorMode::Rgb),
-        (512, PixelFormat::from_name("BayerRG8").expect("known"), ColorMode::Rgb),
+        (
+            512,
+            PixelFormat::from_name("BayerRG8").expect("known"),
+            ColorMode::Rgb,
+        ),
     ] {
         let panel = Arc::new(FixedPanel::new(16));
         let mut levels = vec![0u16; 16];

@@ -468,7 +468,11 @@ impl Camera for AravisSim {
             let fill = self.server.fill();
             let hardware = fill.hardware.swap(false, Ordering::SeqCst);
             let primed = match self.camera.software_trigger().await {
-                Ok(()) => self.camera.next_frame(Duration::from_secs(2)).await.map(|_| ()),
+                Ok(()) => self
+                    .camera
+                    .next_frame(Duration::from_secs(2))
+                    .await
+                    .map(|_| ()),
                 Err(e) => Err(e),
             };
             fill.hardware.store(hardware, Ordering::SeqCst);
