@@ -16,6 +16,17 @@
 //! | `max_upload_bytes` | `256 MiB` | `RIGD_MAX_UPLOAD_BYTES` | `--max-upload-bytes` |
 //! | `workers` | `1` | `RIGD_WORKERS` | `--workers` |
 //! | `model` | none (the shipped model) | `RIGD_MODEL` | `--model` |
+//! | `solver` | `cnn` (`ls`, `robust`) | `RIGD_SOLVER` | `--solver` |
+//! | `calibration` | none (simulated rigs: exact) | `RIGD_CALIBRATION` | `--calibration` |
+//! | `mask` | `scene` on simulated cameras, else `auto` (or a PNG path) | `RIGD_MASK` | `--mask` |
+//! | `scene` | `lathe` (any `rig-sim scenes` name, or a scene file) | `RIGD_SCENE` | `--scene` |
+//! | `[gpio]` | the pin map of `hw::lights::gpio::GpioConfig::default()` | | |
+//!
+//! `calibration` is a folder holding `light_directions.txt` and `light_intensities.txt`
+//! (what `rigd calibrate lights` and `rigd calibrate intensities` write), or one light file
+//! (`.txt` in DiLiGenT's format or Relight's `.lp`; intensities are then taken as equal), with
+//! one light per LED in LED order. Real LEDs need one; the simulated rig uses its exact lights
+//! unless one is given.
 //!
 //! The file is `--config FILE` or `RIGD_CONFIG`; without either, no file is read. Unknown
 //! keys are errors, so a typo never silently falls back to a default. The token has no flag
@@ -33,10 +44,16 @@ use std::time::Duration;
 
 use serde::Deserialize;
 
-pub use values::{ByteSize, CameraSpec, LightsSpec, RobotListen};
+pub use values::{ByteSize, CameraSpec, LightsSpec, MaskSpec, RobotListen};
+
+use crate::hw::lights::gpio::GpioConfig;
+use crate::solve::SolverKind;
+
+/// The simulated rig's scene unless configured.
+pub const DEFAULT_SCENE: &str = "lathe";
 
 /// The resolved configuration.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Config {
     /// HTTP address.
     pub listen: SocketAddr,
@@ -62,6 +79,16 @@ pub struct Config {
     pub workers: usize,
     /// ONNX model (its card beside it); none means the shipped model.
     pub model: Option<PathBuf>,
+    /// The solver captures use when the request names none.
+    pub solver: SolverKind,
+    /// Light calibration (folder or light file); none: exact (simulated rigs only).
+    pub calibration: Option<PathBuf>,
+    /// Where masks come from; none: `scene` for simulated cameras, else `auto`.
+    pub mask: Option<MaskSpec>,
+    /// The Raspberry Pi pin map, for `lights = gpio`.
+    pub gpio: GpioConfig,
+    /// What the simulated rig looks at: a built-in scene or a scene file.
+    pub scene: String,
 }
 
 /// What went wrong loading the configuration; every message names its source.
@@ -136,6 +163,20 @@ pub struct ServeArgs {
     /// ONNX model file [env: RIGD_MODEL] [default: the shipped model]
     #[arg(long, value_name = "FILE")]
     pub model: Option<PathBuf>,
+    /// Default solver: cnn, ls, robust [env: RIGD_SOLVER] [default: cnn]
+    #[arg(long, value_name = "SOLVER")]
+    pub solver: Option<SolverKind>,
+    /// Light calibration: a folder with light_directions.txt and light_intensities.txt, or a
+    /// .txt/.lp light file [env: RIGD_CALIBRATION] [default: exact on the simulated rig]
+    #[arg(long, value_name = "PATH")]
+    pub calibration: Option<PathBuf>,
+    /// Object masks: auto, scene (simulated cameras) or a PNG [env: RIGD_MASK]
+    #[arg(long, value_name = "auto|scene|PNG")]
+    pub mask: Option<MaskSpec>,
+    /// The simulated rig's scene (see `rig-sim scenes`) or a scene file [env: RIGD_SCENE]
+    /// [default: lathe]
+    #[arg(long, value_name = "NAME|FILE")]
+    pub scene: Option<String>,
 }
 
 /// One source's values: everything optional.
@@ -161,10 +202,18 @@ struct Layer {
     max_upload_bytes: Option<ByteSize>,
     workers: Option<usize>,
     model: Option<PathBuf>,
+    #[serde(default, deserialize_with = "values::from_str_any")]
+    solver: Option<SolverKind>,
+    calibration: Option<PathBuf>,
+    #[serde(default, deserialize_with = "values::from_str")]
+    mask: Option<MaskSpec>,
+    /// File only: a table.
+    gpio: Option<GpioConfig>,
+    scene: Option<String>,
 }
 
 /// Each key's environment variable and flag (none: no flag).
-const NAMES: [(&str, &str, Option<&str>); 13] = [
+const NAMES: [(&str, &str, Option<&str>); 17] = [
     ("listen", "RIGD_LISTEN", Some("--listen")),
     ("data", "RIGD_DATA", Some("--data")),
     ("robot_listen", "RIGD_ROBOT_LISTEN", Some("--robot-listen")),
@@ -190,6 +239,10 @@ const NAMES: [(&str, &str, Option<&str>); 13] = [
     ),
     ("workers", "RIGD_WORKERS", Some("--workers")),
     ("model", "RIGD_MODEL", Some("--model")),
+    ("solver", "RIGD_SOLVER", Some("--solver")),
+    ("calibration", "RIGD_CALIBRATION", Some("--calibration")),
+    ("mask", "RIGD_MASK", Some("--mask")),
+    ("scene", "RIGD_SCENE", Some("--scene")),
 ];
 
 fn env_name(key: &str) -> &'static str {
@@ -245,6 +298,11 @@ impl Layer {
             max_upload_bytes: get(env, "max_upload_bytes", str::parse)?,
             workers: get(env, "workers", plain::<usize>)?,
             model: get(env, "model", |s| Ok(PathBuf::from(s)))?,
+            solver: get(env, "solver", |s| s.parse().map_err(|e| format!("{e}")))?,
+            calibration: get(env, "calibration", |s| Ok(PathBuf::from(s)))?,
+            mask: get(env, "mask", str::parse)?,
+            gpio: None,
+            scene: get(env, "scene", |s| Ok(s.to_owned()))?,
         })
     }
 
@@ -263,6 +321,11 @@ impl Layer {
             max_upload_bytes: a.max_upload_bytes,
             workers: a.workers,
             model: a.model.clone(),
+            solver: a.solver,
+            calibration: a.calibration.clone(),
+            mask: a.mask.clone(),
+            gpio: None,
+            scene: a.scene.clone(),
         }
     }
 
@@ -303,6 +366,9 @@ impl Layer {
         if let Some(t) = &self.token {
             check_token(t).or_else(|m| bad("token", m))?;
         }
+        if let Some(g) = &self.gpio {
+            g.check().or_else(|e| bad("gpio", e.to_string()))?;
+        }
         Ok(())
     }
 
@@ -318,7 +384,10 @@ impl Layer {
             lights,
             queue_size,
             capture_timeout,
-            workers
+            workers,
+            solver,
+            gpio,
+            scene
         );
         if let Some(r) = self.robot_listen {
             cfg.robot_listen = r.0;
@@ -331,6 +400,12 @@ impl Layer {
         }
         if self.model.is_some() {
             cfg.model = self.model;
+        }
+        if self.calibration.is_some() {
+            cfg.calibration = self.calibration;
+        }
+        if self.mask.is_some() {
+            cfg.mask = self.mask;
         }
         // Within one source a token file wins over a token; a later source wins over both.
         if let Some(f) = self.token_file {
@@ -384,6 +459,11 @@ impl Config {
             max_upload_bytes: 256 << 20,
             workers: 1,
             model: None,
+            solver: SolverKind::Cnn,
+            calibration: None,
+            mask: None,
+            gpio: GpioConfig::default(),
+            scene: DEFAULT_SCENE.to_owned(),
         }
     }
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 STAGE_ORDERS = ("T-IRFE-IAFE", "T-IAFE-IRFE", "M-IRFE-IAFE")
@@ -99,6 +100,45 @@ class MTPSCNN(nn.Module):
             nn.Conv2d(w, w, 1), _act(), nn.Conv2d(w, w, 1), _act(), nn.Conv2d(w, 3, 1)
         )
 
+    #: Run the 3-D convolutions as the equal 2-D ones in PyTorch (about 1.4x faster on CPUs);
+    #: ONNX export always writes the 3-D graph of the contract.
+    fast_2d: bool = True
+
+    def _features_2d(self, x: torch.Tensor) -> torch.Tensor:
+        """Stages up to the max over images, with 2-D convolutions and the same parameters.
+
+        ``x [B, Q, 6, H, W]`` -> ``[B, C, H, W]``. Features stay ``[B*Q, C, H, W]``; an IRFE
+        block sees them as ``[B, C, Q, H*W]`` with an ``(M, 1)`` kernel, an IAFE block as
+        ``[B*Q, C, H, W]`` with an ``N x N`` kernel, which is what the (M,1,1) and (1,N,N)
+        3-D convolutions compute.
+        """
+        b, q, c6, h, w = x.shape
+        y = x.reshape(b * q, c6, h, w)
+
+        def conv(mod: nn.Conv3d, y: torch.Tensor, **kw) -> torch.Tensor:
+            wt = mod.weight
+            return F.conv2d(y, wt.reshape(wt.shape[0], wt.shape[1], -1, wt.shape[-1]) if wt.shape[2] > 1
+                            else wt[:, :, 0], mod.bias, **kw)
+
+        def run(seq: nn.Sequential, y: torch.Tensor) -> torch.Tensor:
+            mod = seq[0]
+            kq, kh, _ = mod.kernel_size
+            if kq > 1:  # inter-frame: along the image axis
+                c = y.shape[1]
+                z = y.reshape(b, q, c, h * w).transpose(1, 2)
+                z = conv(mod, z, padding=(kq // 2, 0))
+                y = z.transpose(1, 2).reshape(b * q, -1, h, w)
+            else:
+                y = conv(mod, y, padding=kh // 2)
+            for m in seq[1:]:
+                y = m(y)
+            return y
+
+        y = run(self.initial, y)
+        for blk in self.blocks:
+            y = run(blk, y)
+        return torch.amax(y.reshape(b, q, -1, h, w), dim=1)
+
     def forward(self, images: torch.Tensor, lights: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         # Lighting map: the light direction in every pixel, zeroed on the background if masked.
         lmap = lights.unsqueeze(-1).unsqueeze(-1)  # [B, Q, 3, 1, 1]
@@ -108,10 +148,13 @@ class MTPSCNN(nn.Module):
             # Same broadcast with a mask of ones; keeps `mask` an input with plain Mul/Add.
             lmap = lmap * (mask * 0.0 + 1.0).unsqueeze(1)
         x = torch.cat([images, lmap], dim=2)  # [B, Q, 6, H, W]
-        x = x.transpose(1, 2)  # [B, 6, Q, H, W]
-        x = self.initial(x)
-        x = self.blocks(x)
-        x = torch.amax(x, dim=2)  # [B, C, H, W]
+        if torch.onnx.is_in_onnx_export() or not self.fast_2d:
+            x = x.transpose(1, 2)  # [B, 6, Q, H, W]
+            x = self.initial(x)
+            x = self.blocks(x)
+            x = torch.amax(x, dim=2)  # [B, C, H, W]
+        else:
+            x = self._features_2d(x)
         x = self.head(x)
         # L2 normalisation as ReduceL2 + Add + Div (all within tract-onnx's operators).
         return x / (torch.linalg.vector_norm(x, dim=1, keepdim=True) + 1e-12)

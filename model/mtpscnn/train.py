@@ -161,6 +161,10 @@ def train(args: argparse.Namespace) -> dict:
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
         state.update(ck["state"])
+    elif args.init:
+        # Warm start: the weights of an earlier run, a fresh optimiser and learning-rate schedule.
+        ck = torch.load(args.init, map_location=device, weights_only=False)
+        model.load_state_dict(ck["model"])
 
     train_ds, val_ds = Dataset(args.data), Dataset(args.val)
     if device.type == "cuda":
@@ -176,7 +180,8 @@ def train(args: argparse.Namespace) -> dict:
     log = RunLog(run / "log.jsonl")
     log.write(event="start", profile=args.profile, config=config.card(), parameters=count_parameters(model),
               profile_args=asdict(prof), data=str(args.data), train_samples=len(train_ds), val=str(args.val),
-              val_samples=len(val_ds), device=str(device), resume_step=state["step"], epoch_steps=epoch_steps)
+              val_samples=len(val_ds), device=str(device), resume_step=state["step"], epoch_steps=epoch_steps,
+              init=args.init)
 
     def record() -> dict:
         return {
@@ -261,6 +266,7 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--val", help="held-out dataset folder (another seed)")
     ap.add_argument("--run", required=True, help="run folder: checkpoints and log")
     ap.add_argument("--resume", action="store_true", help="continue the run in --run")
+    ap.add_argument("--init", help="start from this checkpoint's weights (fresh optimiser and schedule)")
     ap.add_argument("--no-mask", action="store_true", help="ablation: lighting map without the mask")
     ap.add_argument("--stage-order", default="T-IRFE-IAFE", choices=["T-IRFE-IAFE", "T-IAFE-IRFE", "M-IRFE-IAFE"])
     for k, t in (("width", int), ("batch", int), ("images_min", int), ("images_max", int), ("crop", int),

@@ -66,3 +66,16 @@ def test_bad_configuration_is_refused():
         Config(stage_order="sideways")
     with pytest.raises(ValueError):
         Config(m=4)
+
+
+@pytest.mark.parametrize("order", STAGE_ORDERS)
+def test_fast_2d_training_path_equals_the_3d_graph(order):
+    # Training runs the 3-D convolutions as 2-D ones; export writes the 3-D graph. Same numbers.
+    torch.manual_seed(1)
+    model = MTPSCNN(Config(width=8, m=5, n=3, k=2, l=2, stage_order=order)).eval()
+    x = example_inputs(2, 7, 9, 11)
+    model.fast_2d = True
+    fast = model(*x)
+    model.fast_2d = False
+    slow = model(*x)
+    assert torch.allclose(fast, slow, atol=1e-5)

@@ -77,3 +77,20 @@ def test_lr_follows_a_cosine_to_its_floor():
     assert train.lr_at(p, 0.0) == p.lr
     assert abs(train.lr_at(p, 1.0) - p.lr * p.lr_final) < 1e-12
     assert train.lr_at(p, 0.3) > train.lr_at(p, 0.6)
+
+
+def test_init_warm_starts_from_another_runs_weights(tmp_path):
+    tr, va = datasets(tmp_path)
+    common = ["--profile", "tiny", "--data", tr, "--val", va, "--no-progress", "--epoch-steps", "2"]
+    train.main(common + ["--run", str(tmp_path / "a"), "--steps", "2", "--lr", "3e-2"])
+    train.main(common + ["--run", str(tmp_path / "b"), "--steps", "1", "--lr", "1e-8",
+                         "--init", str(tmp_path / "a" / "last.pt")])
+    events = log(tmp_path / "b")
+    assert events[0]["init"].endswith("last.pt") and events[0]["resume_step"] == 0
+    a = torch.load(tmp_path / "a" / "last.pt", weights_only=False)["model"]
+    b = torch.load(tmp_path / "b" / "last.pt", weights_only=False)
+    assert b["state"]["step"] == 1  # a fresh schedule, not a's
+    fresh = train.MTPSCNN(load_checkpoint(tmp_path / "a" / "last.pt")[0].config).state_dict()
+    # b starts from a's weights (one step of 1e-8 away), not from a fresh initialisation.
+    assert max((a[k] - b["model"][k]).abs().max().item() for k in a) < 1e-6
+    assert max((a[k] - fresh[k]).abs().max().item() for k in a) > 1e-3

@@ -213,16 +213,15 @@ async fn capture_over_http_follow_events_and_check_the_normals() {
         ours.mean_deg, ls.mean_deg, ours.pixels
     );
     if default_solver == "ls" {
-        // The default solver is least squares: the two agree, up to the 16-bit PNGs the
-        // upload went through (the capture was solved from the frames in memory).
+        // No model in this build: the default solver is least squares, and the two agree up
+        // to the 16-bit PNGs the upload went through (the capture was solved in memory).
         assert!(
             (ours.mean_deg - ls.mean_deg).abs() < 0.05,
             "{ours:?} {ls:?}"
         );
-        // Glossy plastic under near LEDs, directions quoted at the target point: least
-        // squares lands near 12 degrees; far past that means mislabelled frames.
-        assert!(ours.mean_deg < 20.0, "{ours:?}");
     } else {
+        // The default scene is a brushed-aluminium turned part: specular metal, where least
+        // squares is far off and the network, trained on such materials, is not.
         assert!(
             ours.mean_deg < ls.mean_deg,
             "{default_solver} {ours:?} vs least squares {ls:?}"

@@ -21,6 +21,8 @@
 //! - [`ticket`]: [`Ticket`], a submitter's watch on one capture; submit and cancel errors.
 //! - `rig_loop`: the task that takes one capture at a time to the rig (timeout, cancel).
 //! - `pipeline`: the post-capture work (store, reconstruct, quality figures).
+//! - [`sequencer`]: [`sequencer::RigSequencer`], the [`Sequencer`] over an LED controller and
+//!   a camera (`crate::hw`), with its [`sequencer::Calibration`].
 //! - [`fake`]: a fake rig and solver for tests.
 
 pub mod event;
@@ -28,6 +30,7 @@ pub mod fake;
 mod pipeline;
 mod rig_loop;
 pub mod scheduler;
+pub mod sequencer;
 pub mod ticket;
 pub mod traits;
 

@@ -266,3 +266,44 @@ fn the_example_configuration_holds_every_key_and_loads() {
     let c = resolve(&["--config", path], &[]).unwrap();
     assert_eq!(c.data, PathBuf::from("/var/lib/rigd"));
 }
+
+#[test]
+fn solver_calibration_mask_and_the_gpio_table() {
+    let c = resolve(&[], &[]).unwrap();
+    assert_eq!(c.solver, SolverKind::Cnn);
+    assert_eq!((c.calibration.clone(), c.mask.clone()), (None, None));
+    assert_eq!(c.gpio, GpioConfig::default());
+
+    let dir = tempfile::tempdir().unwrap();
+    let f = write(
+        &dir,
+        "r.toml",
+        "solver = \"robust\"\ncalibration = \"/etc/rigd/cal\"\nmask = \"auto\"\n\
+         [gpio]\nleds = [2, 3]\ntrigger = 4\n",
+    );
+    let c = resolve(&["--config", &f], &[]).unwrap();
+    assert_eq!(c.solver, SolverKind::Robust);
+    assert_eq!(c.calibration, Some(PathBuf::from("/etc/rigd/cal")));
+    assert_eq!(c.mask, Some(MaskSpec::Auto));
+    assert_eq!(
+        (c.gpio.leds.clone(), c.gpio.trigger, c.gpio.input),
+        (vec![2, 3], Some(4), None)
+    );
+
+    // The environment beats the file, flags beat both.
+    let c = resolve(
+        &["--config", &f, "--mask", "/tmp/m.png"],
+        &[("RIGD_SOLVER", "ls"), ("RIGD_MASK", "scene")],
+    )
+    .unwrap();
+    assert_eq!(c.solver, SolverKind::Ls);
+    assert_eq!(c.mask, Some(MaskSpec::File("/tmp/m.png".into())));
+
+    let e = resolve(&[], &[("RIGD_SOLVER", "magic")])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("RIGD_SOLVER") && e.contains("magic"), "{e}");
+    let f = write(&dir, "bad.toml", "[gpio]\nleds = [4, 4]\n");
+    let e = resolve(&["--config", &f], &[]).unwrap_err().to_string();
+    assert!(e.contains("gpio"), "{e}");
+}

@@ -109,6 +109,39 @@ impl fmt::Display for LightsSpec {
     }
 }
 
+/// Where a capture's object mask comes from.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum MaskSpec {
+    /// From the stack itself: the lit frames against the dark frame (`calib::auto_mask`).
+    Auto,
+    /// The simulated scene's exact mask (simulated cameras only).
+    Scene,
+    /// A fixed mask image (PNG, white on the object), the size of the frames.
+    File(PathBuf),
+}
+
+impl FromStr for MaskSpec {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "auto" => Ok(MaskSpec::Auto),
+            "scene" => Ok(MaskSpec::Scene),
+            "" => Err("mask: expected auto, scene or the path of a PNG".into()),
+            p => Ok(MaskSpec::File(PathBuf::from(p))),
+        }
+    }
+}
+
+impl fmt::Display for MaskSpec {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            MaskSpec::Auto => f.write_str("auto"),
+            MaskSpec::Scene => f.write_str("scene"),
+            MaskSpec::File(p) => write!(f, "{}", p.display()),
+        }
+    }
+}
+
 /// The robot server's address, or `off`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct RobotListen(pub Option<SocketAddr>);
@@ -176,6 +209,17 @@ pub(super) fn from_str<'de, D, T>(d: D) -> Result<Option<T>, D::Error>
 where
     D: serde::Deserializer<'de>,
     T: FromStr<Err = String>,
+{
+    let s = String::deserialize(d)?;
+    s.parse().map(Some).map_err(serde::de::Error::custom)
+}
+
+/// Deserialises any `FromStr` type (whatever its error) from a TOML string.
+pub(super) fn from_str_any<'de, D, T>(d: D) -> Result<Option<T>, D::Error>
+where
+    D: serde::Deserializer<'de>,
+    T: FromStr,
+    T::Err: fmt::Display,
 {
     let s = String::deserialize(d)?;
     s.parse().map(Some).map_err(serde::de::Error::custom)

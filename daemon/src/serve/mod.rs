@@ -14,14 +14,14 @@
 //! # Layout
 //! - this file: [`Server`], [`ServeOptions`].
 //! - [`backends`](mod@backends): [`Backends`], the one place that chooses hardware from the configuration.
-//! - [`sequencer`]: [`sequencer::RigSequencer`], captures over an LED controller and a camera.
+//! - [`solvers`]: [`solvers::SolverSet`], the CNN and the classical solvers behind the scheduler.
 //! - [`sim`]: the simulated rig (controller behind its pty, simulated camera).
 //! - [`inputs`]: the robot's digital input on the LED controller starts captures.
 
 pub mod backends;
 pub mod inputs;
-pub mod sequencer;
 pub mod sim;
+pub mod solvers;
 
 use std::future::Future;
 use std::net::SocketAddr;

@@ -7,6 +7,7 @@
 //! waits for the renderer.
 
 use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, Weak};
 use std::time::Duration;
 
@@ -33,6 +34,7 @@ pub struct SimCam {
     panel: Arc<dyn LedPanel>,
     state: Mutex<State>,
     ready: Notify,
+    trigger_line: AtomicBool,
 }
 
 impl SimCam {
@@ -48,12 +50,16 @@ impl SimCam {
                 next_id: 0,
             }),
             ready: Notify::new(),
+            trigger_line: AtomicBool::new(false),
         })
     }
 
     /// Wires the simulated controller's trigger line to this camera: in hardware trigger
-    /// mode, each pulse queues a frame lit by the levels at the pulse.
+    /// mode, each pulse queues a frame lit by the levels at the pulse. Until then the camera
+    /// says it has no trigger line ([`CameraInfo::hardware_trigger`]), so a sequencer
+    /// triggers it in software.
     pub fn attach(self: &Arc<Self>, controller: &SimController) {
+        self.trigger_line.store(true, Ordering::Relaxed);
         let me: Weak<SimCam> = Arc::downgrade(self);
         controller.on_pulse(move |pulse| {
             if let Some(cam) = me.upgrade() {
@@ -122,7 +128,7 @@ impl Camera for SimCam {
             } else {
                 "RGB (linear f32)".into()
             },
-            hardware_trigger: true,
+            hardware_trigger: self.trigger_line.load(Ordering::Relaxed),
         }
     }
 

@@ -1,7 +1,7 @@
 //! `GET /v1/events`: server-sent events from the scheduler, filtered by capture, a
 //! `lagged` event for a subscriber that fell behind, and the end of the stream on shutdown.
 
-mod http_support;
+use crate::http_support;
 
 use std::time::Duration;
 

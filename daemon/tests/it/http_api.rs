@@ -2,7 +2,7 @@
 //! captures and their files, listing, deletion, errors, path escapes, 429, auth, limits,
 //! the timeout, rig and health, metrics, and the OpenAPI document against the router.
 
-mod http_support;
+use crate::http_support;
 
 use std::collections::BTreeSet;
 use std::time::Duration;

@@ -9,12 +9,13 @@ use std::time::Duration;
 
 use async_trait::async_trait;
 use ndarray::Array3;
+use rigd::capture::sequencer::{RigSequencer, SequencerOptions};
 use rigd::capture::{FrameSink, Sequencer};
+use rigd::hw::camera::sim::SimCam;
 use rigd::hw::camera::{Camera, CameraError, CameraInfo, CameraSettings, Frame};
 use rigd::hw::lights::port::PortSpec;
 use rigd::hw::lights::serial::{SerialLights, SerialOptions};
 use rigd::hw::lights::{LightController, MAX_LEDS};
-use rigd::serve::sequencer::{RigSequencer, SequencerOptions};
 use rigd::serve::sim::SimRig;
 use rigd::store::{CaptureId, CaptureRequest};
 
@@ -109,7 +110,7 @@ async fn frames_are_matched_to_their_leds_with_either_trigger() {
 
 /// A camera that loses one frame, or adds one nobody asked for.
 struct Faulty {
-    inner: Arc<dyn Camera>,
+    inner: Arc<SimCam>,
     lose: Option<usize>,
     extra: bool,
     seen: AtomicUsize,
@@ -138,7 +139,7 @@ impl Camera for Faulty {
         let f = self.inner.next_frame(timeout).await;
         if self.extra && f.is_err() {
             // After the last frame: one more, as a camera that double-triggered.
-            self.inner.software_trigger().await?;
+            self.inner.pulse(&[0; MAX_LEDS]);
             return self.inner.next_frame(Duration::from_secs(2)).await;
         }
         f
@@ -236,9 +237,10 @@ async fn the_trigger_input_starts_a_capture() {
     ));
     rig.controller.set_trigger_input(true);
     let id = loop {
-        let e = tokio::time::timeout(Duration::from_secs(10), events.recv())
+        // Generous: the other tests of this binary share the cores.
+        let e = tokio::time::timeout(Duration::from_secs(60), events.recv())
             .await
-            .expect("a capture within 10 s")
+            .expect("a capture within 60 s")
             .unwrap();
         if let rigd::capture::Event::State {
             id,

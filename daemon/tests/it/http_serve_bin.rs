@@ -108,7 +108,6 @@ fn serve_runs_a_capture_and_stops_on_sigterm() {
         .read_to_string(&mut log)
         .unwrap();
     assert!(status.success(), "{status:?}\n{log}");
-    assert!(log.contains("STAND-IN"), "{log}");
     assert!(log.contains("simulated rig up"), "{log}");
     assert!(log.contains("SIGTERM"), "{log}");
     assert!(log.contains("stopped; every LED is off"), "{log}");

@@ -22,6 +22,7 @@ use std::time::Duration;
 use ndarray::{Array2, Array3};
 use rig_diligent::{NormalMap, Stack};
 
+use crate::calib::mask::{MaskOptions, auto_mask};
 use crate::capture::{BoxError, BoxFuture, Captured, FrameInfo, FrameSink, Sequencer};
 use crate::hw::camera::{Camera, CameraError, CameraSettings, TriggerMode};
 use crate::hw::lights::{LightController, MAX_LEDS, MAX_STEPS, Outcome, Sequence, Step, StepEvent};
@@ -34,7 +35,7 @@ pub struct Calibration {
     pub directions: Vec<[f32; 3]>,
     /// Relative RGB intensity of each LED.
     pub intensities: Vec<[f32; 3]>,
-    /// The object mask; none means every pixel.
+    /// The object mask; none: found in each capture from its frames ([`auto_mask`]).
     pub mask: Option<Array2<bool>>,
 }
 
@@ -333,7 +334,16 @@ impl Sequencer for RigSequencer {
                 Some(m) => {
                     return Err(format!("the mask is {:?}, the frames {h}x{w}", m.dim()).into());
                 }
-                None => Array2::from_elem((h, w), true),
+                None => {
+                    auto_mask(&images, Some(&dark), &MaskOptions::default())
+                        .map_err(|e| {
+                            format!(
+                                "automatic mask: {e} (is the object in view and lit? a fixed \
+                             mask can be configured: mask = PATH)"
+                            )
+                        })?
+                        .mask
+                }
             };
             let stack = Stack {
                 names: (1..=images.len()).map(|k| format!("{k:03}.png")).collect(),
@@ -353,6 +363,15 @@ impl Sequencer for RigSequencer {
             versions.insert(
                 "camera".to_owned(),
                 format!("{} {}", info.driver, info.model),
+            );
+            versions.insert(
+                "mask".to_owned(),
+                if self.calibration.mask.is_some() {
+                    "fixed"
+                } else {
+                    "auto"
+                }
+                .to_owned(),
             );
             if let Some(c) = self.lights.info() {
                 versions.insert("controller-firmware".to_owned(), c.firmware.to_string());

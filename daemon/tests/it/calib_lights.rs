@@ -1,7 +1,7 @@
 //! Light calibration on analytic mirror spheres: directions, rejections, LED positions,
 //! light files and the command line.
 
-mod calib_support;
+use crate::calib_support;
 
 use calib_support::*;
 use rig_diligent::lightfile;

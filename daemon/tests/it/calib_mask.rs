@@ -1,7 +1,7 @@
 //! The automatic object mask: analytic objects on a dark background, and the real DiLiGenT
 //! ball against its hand-made mask.
 
-mod calib_support;
+use crate::calib_support;
 
 use calib_support::*;
 use ndarray::{Array2, Array3};

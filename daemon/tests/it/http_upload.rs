@@ -1,7 +1,7 @@
 //! `POST /v1/reconstructions`: uploads of the fake sphere in each answer format, and
 //! malformed or cut-off uploads, which get a clear 4xx and leave nothing behind.
 
-mod http_support;
+use crate::http_support;
 
 use axum::body::Body;
 use axum::http::{Request, StatusCode, header};

@@ -1,7 +1,7 @@
 //! Intensity calibration on analytic Lambertian white targets: a card, a matte sphere, and
 //! flat fields for uneven beams.
 
-mod calib_support;
+use crate::calib_support;
 
 use calib_support::*;
 use ndarray::{Array2, Array3};

@@ -1,0 +1,258 @@
+//! [`SolverSet`]: the daemon's [`Reconstructor`] over the solvers of [`crate::solve`]: the
+//! CNN (the shipped model, or the configured one), least squares and robust least squares.
+//!
+//! The configured default comes first in [`Reconstructor::solvers`]; a request may name any
+//! other. When no model is available the CNN is left out and the default falls back to least
+//! squares with a warning, as `rigd reconstruct` does.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Instant;
+
+use rig_diligent::Stack;
+
+use crate::capture::{BoxError, Reconstruction, Reconstructor};
+use crate::http::Component;
+use crate::solve::cnn::card::ModelCard;
+use crate::solve::{Classical, Cnn, CnnOptions, Solver, SolverKind};
+
+/// The solvers a daemon offers, the default first.
+pub struct SolverSet {
+    solvers: Vec<Arc<dyn Solver>>,
+    model: Option<ModelInfo>,
+    warnings: Vec<String>,
+}
+
+/// What the loaded model is, for `/v1/rig` and each capture's versions.
+#[derive(Clone, Debug)]
+struct ModelInfo {
+    source: String,
+    sha256: String,
+    profile: Option<String>,
+    parameters: Option<u64>,
+    validation_deg: Option<f64>,
+}
+
+impl SolverSet {
+    /// Loads the model (`model`, else the one embedded in the binary) and orders the solvers
+    /// with `default` first. A model that fails its checks is an error, never a fallback.
+    pub fn load(default: SolverKind, model: Option<&Path>) -> anyhow::Result<SolverSet> {
+        let options = CnnOptions::default();
+        let cnn = match model {
+            Some(p) => Some(Cnn::load(p, options)?),
+            None => Cnn::embedded(options).transpose()?,
+        };
+        let mut warnings = Vec::new();
+        let (cnn, info) = match cnn {
+            Some(c) => {
+                let info = ModelInfo {
+                    source: c.source().display().to_string(),
+                    sha256: c.card().onnx_sha256.clone(),
+                    profile: c.card().profile.clone(),
+                    parameters: c.card().parameters,
+                    validation_deg: c.card().validation["mean_angular_error_deg"].as_f64(),
+                };
+                if c.card().is_untrained() {
+                    warnings.push(format!("the model {} is untrained", info.source));
+                }
+                // A model trained on at most N images sees larger stacks as interleaved
+                // subsets of N (better than one pass on the ball: see model/README.md).
+                let subset = trained_images_max(c.card());
+                let c: Arc<dyn Solver> = Arc::new(c.with_subset(subset));
+                (Some(c), Some(info))
+            }
+            None => (None, None),
+        };
+        let ls: Arc<dyn Solver> = Arc::new(Classical::least_squares());
+        let robust: Arc<dyn Solver> = Arc::new(Classical::robust());
+        let mut solvers = Vec::new();
+        match (default, &cnn) {
+            (SolverKind::Cnn, None) => {
+                warnings.push(
+                    "this build has no model and none is configured: the default solver is \
+                     least squares"
+                        .into(),
+                );
+                solvers.extend([ls, robust]);
+            }
+            (SolverKind::Cnn, Some(c)) => solvers.extend([c.clone(), ls, robust]),
+            (SolverKind::Ls, c) => {
+                solvers.extend([ls].into_iter().chain(c.clone()).chain([robust]))
+            }
+            (SolverKind::Robust, c) => {
+                solvers.extend([robust].into_iter().chain(c.clone()).chain([ls]))
+            }
+        }
+        Ok(SolverSet {
+            solvers,
+            model: info,
+            warnings,
+        })
+    }
+
+    /// Warnings for the start-up log and `/v1/rig`.
+    pub fn warnings(&self) -> &[String] {
+        &self.warnings
+    }
+
+    /// The model, as `/v1/rig` shows it.
+    pub fn component(&self) -> Component {
+        let mut c = Component {
+            driver: self.solvers[0].name().to_owned(),
+            description: String::new(),
+            up: true,
+            details: Default::default(),
+        };
+        match &self.model {
+            Some(m) => {
+                c.description = format!("MT-PS-CNN {}", m.source);
+                c.details.insert("onnx_sha256".into(), m.sha256.clone());
+                if let Some(p) = &m.profile {
+                    c.details.insert("profile".into(), p.clone());
+                }
+                if let Some(p) = m.parameters {
+                    c.details.insert("parameters".into(), p.to_string());
+                }
+                if let Some(v) = m.validation_deg {
+                    c.details
+                        .insert("validation_mean_deg".into(), format!("{v:.2}"));
+                }
+            }
+            None => c.description = "no model: classical solvers only".into(),
+        }
+        c.details.insert(
+            "solvers".into(),
+            self.solvers
+                .iter()
+                .map(|s| s.name())
+                .collect::<Vec<_>>()
+                .join(","),
+        );
+        c
+    }
+}
+
+/// The most images per sample the card says the model was trained on (`"8-64"` -> 64).
+fn trained_images_max(card: &ModelCard) -> Option<usize> {
+    let images = card.training.get("images")?.as_str()?;
+    images.rsplit('-').next()?.trim().parse().ok()
+}
+
+impl Reconstructor for SolverSet {
+    fn solvers(&self) -> Vec<String> {
+        self.solvers.iter().map(|s| s.name().to_owned()).collect()
+    }
+
+    fn reconstruct(&self, stack: &Stack, solver: Option<&str>) -> Result<Reconstruction, BoxError> {
+        let s = match solver {
+            None => &self.solvers[0],
+            Some(name) => self
+                .solvers
+                .iter()
+                .find(|s| s.name() == name)
+                .ok_or_else(|| format!("unknown solver {name:?}"))?,
+        };
+        let started = Instant::now();
+        let normals = s.solve(stack)?;
+        let mut figures = BTreeMap::new();
+        figures.insert("solve_s".into(), started.elapsed().as_secs_f64());
+        figures.insert("images".into(), stack.len() as f64);
+        let mut versions = BTreeMap::new();
+        versions.insert("solver".into(), s.name().to_owned());
+        if s.name() == "cnn"
+            && let Some(m) = &self.model
+        {
+            versions.insert("model".into(), format!("{} sha256:{}", m.source, m.sha256));
+        }
+        Ok(Reconstruction {
+            normals,
+            figures,
+            versions,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sphere_stack() -> Stack {
+        let (h, w) = (24, 24);
+        let lights: Vec<[f32; 3]> = (0..12)
+            .map(|k| {
+                let a = k as f32 * std::f32::consts::TAU / 12.0;
+                let (s, c) = (0.5f32, (1.0f32 - 0.25).sqrt());
+                [s * a.cos(), s * a.sin(), c]
+            })
+            .collect();
+        let mut frames = Vec::new();
+        let mut mask = ndarray::Array2::from_elem((h, w), false);
+        for l in &lights {
+            let mut f = ndarray::Array3::<f32>::zeros((h, w, 3));
+            for y in 0..h {
+                for x in 0..w {
+                    let (u, v) = ((x as f32 + 0.5) / 12.0 - 1.0, 1.0 - (y as f32 + 0.5) / 12.0);
+                    let r2 = u * u + v * v;
+                    if r2 < 0.8 {
+                        mask[[y, x]] = true;
+                        let n = [u, v, (1.0 - r2).sqrt()];
+                        let d = (n[0] * l[0] + n[1] * l[1] + n[2] * l[2]).max(0.0) * 0.5;
+                        f.slice_mut(ndarray::s![y, x, ..]).fill(d);
+                    }
+                }
+            }
+            frames.push(f);
+        }
+        Stack {
+            names: (1..=lights.len()).map(|k| format!("{k:03}.png")).collect(),
+            intensities: vec![[1.0; 3]; lights.len()],
+            lights,
+            frames,
+            mask,
+            dark: None,
+        }
+    }
+
+    #[test]
+    fn the_default_comes_first_and_every_solver_can_be_named() {
+        let set = SolverSet::load(SolverKind::Robust, None).unwrap();
+        let names = set.solvers();
+        assert_eq!(names[0], "robust");
+        assert!(names.contains(&"ls".to_owned()));
+        let stack = sphere_stack();
+        let r = set.reconstruct(&stack, Some("ls")).unwrap();
+        assert_eq!(r.versions["solver"], "ls");
+        assert_eq!(r.normals.dim(), (24, 24, 3));
+        // Least squares on a Lambertian sphere is exact up to float rounding.
+        let n = r.normals.slice(ndarray::s![12, 12, ..]).to_vec();
+        assert!(n[2] > 0.99, "{n:?}");
+        assert!(set.reconstruct(&stack, Some("magic")).is_err());
+        let r = set.reconstruct(&stack, None).unwrap();
+        assert_eq!(r.versions["solver"], "robust");
+    }
+
+    #[test]
+    fn the_cnn_is_the_default_when_a_model_is_built_in() {
+        let set = SolverSet::load(SolverKind::Cnn, None).unwrap();
+        if crate::solve::cnn::EMBEDDED.is_some() {
+            assert_eq!(set.solvers()[0], "cnn");
+            let c = set.component();
+            assert!(c.details["onnx_sha256"].len() == 64, "{c:?}");
+            let r = set.reconstruct(&sphere_stack(), None).unwrap();
+            assert!(r.versions["model"].contains("sha256:"));
+        } else {
+            assert_eq!(set.solvers()[0], "ls");
+            assert!(!set.warnings().is_empty());
+        }
+    }
+
+    #[test]
+    fn a_broken_model_is_an_error_not_a_fallback() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("m.onnx");
+        std::fs::write(&p, b"not onnx").unwrap();
+        std::fs::write(dir.path().join("m.json"), b"{}").unwrap();
+        assert!(SolverSet::load(SolverKind::Cnn, Some(&p)).is_err());
+    }
+}

@@ -1,0 +1,31 @@
+//! The integration tests of `rigd`, one binary (each test file is a module: one link instead
+//! of one per file). `hw_gpio_panic` stays apart: it installs a process-wide panic hook.
+
+mod calib_support;
+mod http_support;
+
+mod calib_intensities;
+mod calib_lights;
+mod calib_mask;
+mod calib_sim;
+mod classical_ball;
+mod cli_ball;
+mod cli_leds;
+mod cnn_accuracy;
+mod cnn_ball;
+mod cnn_contract;
+mod handshake;
+mod http_api;
+mod http_events;
+mod http_serve_bin;
+mod http_sim_sequencer;
+mod http_upload;
+mod hw_aravis;
+mod hw_aravis_e2e;
+mod hw_gpio;
+mod hw_sim_camera;
+mod hw_v4l2;
+mod preprocess_fixture;
+mod robot_session;
+mod serial_link;
+mod serve_aravis_sim;
