@@ -74,8 +74,9 @@ fn the_shipped_network_on_the_ball() {
     }
 }
 
-// Measured 13.837, 18.875 and 14.811 degrees with the cpu-profile weights of 2026-12-14
-// (1502 steps, width 16); least squares gives 4.24 and 4.17 (`classical_ball.rs`).
-const CNN_16_BOUND: f64 = 14.0;
-const CNN_96_BOUND: f64 = 19.1;
-const CNN_96_SUBSETS_BOUND: f64 = 15.0;
+// Measured 8.888, 11.845 and 7.769 degrees with the cpu-profile weights of 2026-12-14
+// (width 16: 1502 steps, then 4000 more warm-started; model/README.md); least squares gives
+// 4.24 and 4.17 (`classical_ball.rs`).
+const CNN_16_BOUND: f64 = 9.2;
+const CNN_96_BOUND: f64 = 12.2;
+const CNN_96_SUBSETS_BOUND: f64 = 8.1;

@@ -18,11 +18,7 @@ use rigd::hw::camera::{Camera, CameraError, CameraSettings, Roi};
 
 const SECOND: Duration = Duration::from_secs(1);
 
-/// One fake camera can listen on 127.0.0.1 at a time.
-async fn one_at_a_time() -> tokio::sync::MutexGuard<'static, ()> {
-    static LOCK: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
-    LOCK.lock().await
-}
+use crate::one_at_a_time;
 
 fn world() -> World {
     SceneFile::load("sphere").unwrap().build().unwrap()

@@ -143,6 +143,7 @@ fn invert(m: [[f64; 3]; 3]) -> [[f64; 3]; 3] {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn normals_over_gige_match_the_simulated_camera_within_half_a_degree() {
+    let _g = crate::one_at_a_time().await;
     let controller = SimController::spawn().unwrap();
     let lights = SerialLights::open(
         PortSpec::Path(controller.path().into()),

@@ -1,6 +1,14 @@
 //! The integration tests of `rigd`, one binary (each test file is a module: one link instead
 //! of one per file). `hw_gpio_panic` stays apart: it installs a process-wide panic hook.
 
+/// aravis's fake GigE Vision camera binds 127.0.0.1's GVCP port: one at a time in this
+/// process (the tests of `hw_aravis`, `hw_aravis_e2e` and `serve_aravis_sim`).
+#[cfg(feature = "aravis")]
+pub async fn one_at_a_time() -> tokio::sync::MutexGuard<'static, ()> {
+    static LOCK: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+    LOCK.lock().await
+}
+
 mod calib_support;
 mod http_support;
 

@@ -39,12 +39,13 @@ async fn capture(camera: CameraSpec) -> (String, f64, usize) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn serve_over_gige_vision_matches_the_simulated_camera() {
+    let _g = crate::one_at_a_time().await;
     let (sim_driver, sim_err, n) = capture(CameraSpec::Sim).await;
     let (gige_driver, gige_err, m) = capture(CameraSpec::AravisSim).await;
     println!("least squares: sim camera {sim_err:.3} deg, aravis-sim {gige_err:.3} deg");
     assert_eq!(
         (sim_driver.as_str(), gige_driver.as_str()),
-        ("sim", "aravis")
+        ("sim", "aravis-sim")
     );
     assert_eq!((n, m), (16, 16));
     // Least squares on the default metal part is poor (see README), but mislabelled frames
