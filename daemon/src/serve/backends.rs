@@ -249,12 +249,12 @@ fn mask_of(
 /// The simulated rig, with the simulated camera or aravis's fake GigE Vision camera.
 async fn simulated(config: &Config, solvers: SolverSet) -> anyhow::Result<Backends> {
     let mut warnings = Vec::new();
-    let (controller, camera, truth, keep): SimParts = match &config.camera {
+    let (controller, camera, truth): SimParts = match &config.camera {
         CameraSpec::AravisSim => aravis_sim(&config.scene).await?,
         _ => {
             let rig = SimRig::start_scene(&config.scene, true).await?;
             let truth = rig.camera.ground_truth();
-            (rig.controller, rig.camera, truth, Box::new(()))
+            (rig.controller, rig.camera, truth)
         }
     };
     let port = controller.path().display().to_string();
@@ -283,7 +283,7 @@ async fn simulated(config: &Config, solvers: SolverSet) -> anyhow::Result<Backen
             controller_driver: "sim",
             port,
             simulated: true,
-            keep: Box::new((controller, keep)),
+            keep: Box::new(controller),
         },
         solvers,
         warnings,
@@ -294,7 +294,6 @@ type SimParts = (
     rig_sim::controller::SimController,
     Arc<dyn Camera>,
     rig_sim::camera::GroundTruth,
-    Box<dyn std::any::Any + Send>,
 );
 
 #[cfg(feature = "aravis")]
@@ -317,7 +316,7 @@ async fn aravis_sim(scene: &str) -> anyhow::Result<SimParts> {
     .context("starting aravis's fake GigE Vision camera on 127.0.0.1")?;
     camera.attach(&controller);
     let truth = camera.ground_truth();
-    Ok((controller, Arc::new(camera), truth, Box::new(())))
+    Ok((controller, Arc::new(camera), truth))
 }
 
 #[cfg(not(feature = "aravis"))]
