@@ -1,4 +1,4 @@
-"""ONNX Runtime on the same ONNX file and shapes as `daemon/benches/infer.rs`; one JSON line.
+"""ONNX Runtime on the same ONNX file and shapes as `solve/benches/infer.rs`; one JSON line.
 
     python3 bench/ort_bench.py --model model/weights/mtpscnn.onnx --q 16 --size 128 --threads 2
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Inference time and peak memory of the shipped network: tract (daemon/benches/infer.rs)
+# Inference time and peak memory of the shipped network: tract (solve/benches/infer.rs)
 # against ONNX Runtime (bench/ort_bench.py) on the same ONNX file with the same threads,
 # for 16 and 96 images at 128x128 and 256x256, plus tract through the whole CNN solver.
 #
@@ -26,8 +26,8 @@ model=$(realpath "$model")
 mkdir -p bench/out
 out=bench/out/results.jsonl
 : > "$out"
-cargo bench -p rigd --bench infer --no-run >&2
-tract() { cargo bench -q -p rigd --bench infer -- --model "$model" --threads "$threads" --runs "$runs" "$@"; }
+cargo bench -p rig-solve --bench infer --no-run >&2
+tract() { cargo bench -q -p rig-solve --bench infer -- --model "$model" --threads "$threads" --runs "$runs" "$@"; }
 
 for q in 16 96; do
     for size in 128 256; do

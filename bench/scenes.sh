@@ -1,23 +1,35 @@
 #!/usr/bin/env bash
-# Mean angular error (degrees) of each solver on rig-sim scenes as the simulated rig sees them:
-# rig16's near LEDs (directions quoted at the target point), 96 x 96, the mv12 sensor.
+# Mean angular error (degrees) of each solver on rig-sim scenes as the simulated rig sees them
+# (rig16's near LEDs, the mv12 sensor), with distant lights quoted at the target point and
+# with the near-field model of the render's rig_model.json; and the near-field depth's RMS
+# error against depth_gt.npy (mm, least squares).
 #   cargo build --release -p rigd -p rig-sim && bash bench/scenes.sh [--model M.onnx]
-# Prints a Markdown table; the renders go to ${OUT:-/tmp/rig-scenes}.
+# SIZE (default 96) sets the image side. Prints a Markdown table; renders go to
+# ${OUT:-/tmp/rig-scenes}.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=${BIN:-target/release}
 OUT=${OUT:-/tmp/rig-scenes}
+SIZE=${SIZE:-96}
 MODEL=(); [ "${1:-}" = --model ] && MODEL=(--model "$2")
-echo "| scene | least squares | robust | cnn |"
-echo "|---|---|---|---|"
+mean() { sed -n 's/.*mean \([0-9.]*\) deg.*/\1/p'; }
+echo "| scene | ls distant | ls near | robust distant | robust near | cnn distant | cnn near | depth rms mm (ls near) | depth range mm |"
+echo "|---|---|---|---|---|---|---|---|---|"
 for sc in lathe steel-plate composed dark-blobby sphere lambertian-sphere blobby bowl relief; do
   d=$OUT/$sc
-  "$BIN/rig-sim" render --scene "$sc" --lights rig16 --size 96 --sensor mv12 --out "$d" >/dev/null
+  "$BIN/rig-sim" render --scene "$sc" --lights rig16 --size "$SIZE" --sensor mv12 --out "$d" >/dev/null
   row="| \`$sc\`"
+  depth="?"
   for s in ls robust cnn; do
-    m=$("$BIN/rigd" reconstruct "$d" --solver "$s" "${MODEL[@]}" --out "$d-$s" 2>&1 |
-      sed -n 's/.*mean \([0-9.]*\) deg.*/\1/p')
-    row="$row | ${m:-?}"
+    for l in distant near; do
+      log=$("$BIN/rigd" reconstruct "$d" --solver "$s" --lighting "$l" "${MODEL[@]}" --out "$d-$s-$l" 2>&1)
+      m=$(echo "$log" | mean)
+      row="$row | ${m:-?}"
+      if [ "$s$l" = lsnear ]; then
+        depth=$(echo "$log" | sed -n 's/.*depth_gt.npy: rms \([0-9.]*\) mm.*/\1/p')
+      fi
+    done
   done
-  echo "$row |"
+  range=$(python3 -c "import numpy as n; d=n.load('$d/depth_gt.npy'); v=d[d>0]; print(f'{v.max()-v.min():.2f}')" 2>/dev/null || echo "?")
+  echo "$row | ${depth:-?} | $range |"
 done

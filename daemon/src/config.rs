@@ -47,7 +47,7 @@ use serde::Deserialize;
 pub use values::{ByteSize, CameraSpec, LightsSpec, MaskSpec, RobotListen};
 
 use crate::hw::lights::gpio::GpioConfig;
-use crate::solve::SolverKind;
+use rig_solve::SolverKind;
 
 /// The simulated rig's scene unless configured.
 pub const DEFAULT_SCENE: &str = "lathe";

@@ -4,8 +4,6 @@
 //! - [`cli`]: the subcommands (`serve`, `leds`, `reconstruct`, `eval`, `calibrate`), one file each.
 //! - [`hw`]: hardware backends behind small traits: LED controllers and cameras. Nothing
 //!   outside this module knows which hardware is attached.
-//! - [`solve`]: preprocessing, canonical image order, the solvers (MT-PS-CNN through tract,
-//!   least squares, robust least squares), tiling.
 //! - [`capture`]: the capture scheduler (one rig, a bounded queue, a worker pool for
 //!   reconstructions) and its seams, the `Sequencer` and `Reconstructor` traits.
 //! - [`store`]: capture folders on disk and their SQLite catalogue.
@@ -16,6 +14,9 @@
 //! - [`serve`]: `rigd serve` wired together: store, backends, scheduler, HTTP and robot
 //!   servers, shutdown.
 //! - [`config`]: the TOML configuration, with flag and environment overrides.
+//!
+//! The solvers themselves (preprocessing, least squares, MT-PS-CNN through tract, near-field
+//! lighting, depth) are the library crate `rig-solve`; the daemon wires them in.
 
 pub mod calib;
 pub mod capture;
@@ -25,5 +26,4 @@ pub mod http;
 pub mod hw;
 pub mod robot;
 pub mod serve;
-pub mod solve;
 pub mod store;

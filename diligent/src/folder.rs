@@ -119,9 +119,20 @@ pub fn read_folder(dir: &Path) -> Result<Stack> {
         intensities,
         mask,
         dark: f.dark,
+        rig: read_rig_model(dir)?,
     };
     stack.validate()?;
     Ok(stack)
+}
+
+/// Reads `rig_model.json` if the folder has one.
+pub fn read_rig_model(dir: &Path) -> Result<Option<crate::RigModel>> {
+    let p = dir.join(crate::rig_model::FILE);
+    if p.exists() {
+        crate::RigModel::read(&p).map(Some)
+    } else {
+        Ok(None)
+    }
 }
 
 /// Reads `Normal_gt.npy` if the folder has one.
@@ -146,6 +157,9 @@ pub fn write_folder(dir: &Path, stack: &Stack) -> Result<()> {
     png::write_mask(&dir.join(names::MASK), &stack.mask)?;
     if let Some(dark) = &stack.dark {
         png::write_frame16(&dir.join(names::DARK), dark.view())?;
+    }
+    if let Some(rig) = &stack.rig {
+        rig.write(&dir.join(crate::rig_model::FILE))?;
     }
     let threads = std::thread::available_parallelism()
         .map(|n| n.get())
@@ -188,6 +202,7 @@ mod tests {
             intensities: vec![[1.0, 1.1, 0.9]; q],
             mask: Array2::from_shape_fn((4, 5), |(y, x)| y > 0 && x < 4),
             dark: Some(Array3::from_elem((4, 5, 3), 0.01)),
+            rig: None,
         }
     }
 

@@ -19,6 +19,8 @@
 //! - [`png`]: 16-bit frames, masks and 8-bit normal-map views.
 //! - [`npy`]: float32 H x W x 3 normal maps as `.npy` (C or Fortran order on reading).
 //! - [`metrics`]: per-pixel angular error and the summary figures DiLiGenT reports.
+//! - [`rig_model`]: `rig_model.json`, the near-light and camera model a capture carries.
+//! - [`testdata`]: where the real test data (DiLiGenT) is found, for every crate's tests.
 //! - [`error`]: [`Error`], what can go wrong reading or writing.
 
 pub mod error;
@@ -27,11 +29,14 @@ pub mod lightfile;
 pub mod metrics;
 pub mod npy;
 pub mod png;
+pub mod rig_model;
 pub mod stack;
+pub mod testdata;
 
 pub use error::Error;
 pub use folder::{read_folder, write_folder};
 pub use metrics::{ErrorStats, angular_error_map};
+pub use rig_model::RigModel;
 pub use stack::{NormalMap, Stack};
 
 /// Result type of this crate.

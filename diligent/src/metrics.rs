@@ -97,6 +97,23 @@ impl ErrorStats {
     }
 }
 
+/// Root mean square of `a - b` over the mask's pixels (0 for an empty mask): the depth
+/// error figure.
+pub fn rms_over_mask(
+    a: &ndarray::Array2<f32>,
+    b: &ndarray::Array2<f32>,
+    mask: &ndarray::Array2<bool>,
+) -> f64 {
+    let (mut s, mut n) = (0.0, 0.0);
+    for ((x, y), &m) in a.iter().zip(b).zip(mask) {
+        if m {
+            s += (f64::from(*x) - f64::from(*y)).powi(2);
+            n += 1.0;
+        }
+    }
+    if n == 0.0 { 0.0 } else { (s / n).sqrt() }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

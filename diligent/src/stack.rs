@@ -28,6 +28,9 @@ pub struct Stack {
     pub mask: Array2<bool>,
     /// A frame with every light off (ambient light and black level), if one was taken.
     pub dark: Option<Array3<f32>>,
+    /// Where each frame's light sits and how the camera sees (`rig_model.json`); `None`:
+    /// distant lights, as `lights` and `intensities` say.
+    pub rig: Option<crate::RigModel>,
 }
 
 impl Stack {
@@ -104,6 +107,10 @@ impl Stack {
             }
             *l = [l[0] / n, l[1] / n, l[2] / n];
         }
+        let (h, w) = (self.height(), self.width());
+        if let Some(rig) = &mut self.rig {
+            rig.validate(q, h, w)?;
+        }
         for (k, e) in self.intensities.iter().enumerate() {
             if e.iter().any(|v| !v.is_finite() || *v <= 0.0) {
                 return Err(Error::Inconsistent(format!(
@@ -128,6 +135,7 @@ impl Stack {
             intensities: indices.iter().map(|&i| self.intensities[i]).collect(),
             mask: self.mask.clone(),
             dark: self.dark.clone(),
+            rig: self.rig.as_ref().map(|r| r.select(indices)),
         }
     }
 }
@@ -144,6 +152,7 @@ mod tests {
             intensities: vec![[1.0; 3]; q],
             mask: Array2::from_elem((2, 3), true),
             dark: None,
+            rig: None,
         }
     }
 

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use rig_diligent::folder::read_ground_truth;
 
 fn ball() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/diligent-ball")
+    rig_diligent::testdata::data_dir().join("diligent-ball")
 }
 
 #[test]

@@ -80,6 +80,22 @@ pub struct GroundTruth {
     pub directions: Vec<[f32; 3]>,
     /// Irradiance each LED gives at the target at full level.
     pub intensities: Vec<[f32; 3]>,
+    /// The exact rig model of this view: every LED, the orthographic camera.
+    pub rig_model: rig_diligent::RigModel,
+}
+
+impl GroundTruth {
+    /// True depth along the camera axis (the rig model's), millimetres, zero off the mask.
+    pub fn depth_along_axis(&self) -> Array2<f32> {
+        let cz = self.rig_model.camera.position()[2] as f32;
+        let mut d = self.depth.mapv(|z| cz - z);
+        for (v, &m) in d.iter_mut().zip(&self.mask) {
+            if !m {
+                *v = 0.0;
+            }
+        }
+        d
+    }
 }
 
 /// The simulated camera.
@@ -218,6 +234,7 @@ impl SimCamera {
             normals: self.prepared.normals(),
             directions: self.rig.directions(target),
             intensities: self.rig.intensities(target),
+            rig_model: self.rig.model(&self.prepared.view),
             mask,
             depth,
             target,

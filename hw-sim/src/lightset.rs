@@ -187,12 +187,9 @@ mod tests {
             Err(LightsError::Unknown(_))
         ));
         // The real DiLiGenT layout loads too.
-        let ball = concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../../shared/data/diligent-ball/light_directions.txt"
-        );
-        if Path::new(ball).exists() {
-            assert_eq!(LightSet::load(ball).unwrap().len(), 96);
+        let ball = rig_diligent::testdata::data_dir().join("diligent-ball/light_directions.txt");
+        if ball.exists() {
+            assert_eq!(LightSet::load(ball.to_str().unwrap()).unwrap().len(), 96);
         }
     }
 }

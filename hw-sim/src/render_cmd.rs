@@ -6,8 +6,10 @@
 //! DIR/filenames.txt light_directions.txt light_intensities.txt mask.png 001.png ...
 //! DIR/dark.png        the frame with every light off (black level, ambient, noise)
 //! DIR/Normal_gt.npy   float32 H x W x 3, true unit normals, 0 outside the mask
-//! DIR/depth_gt.npy    float32 H x W, surface height z in millimetres, 0 outside the mask
-//! DIR/render.json     scene, lights, size, sensor, exposure, seed, target point
+//! DIR/depth_gt.npy    float32 H x W, depth along the camera axis in millimetres (from the
+//!                     camera at render.json's camera_mm), 0 outside the mask
+//! DIR/rig_model.json  under near LEDs: the rig model (LEDs, orthographic camera)
+//! DIR/render.json     scene, lights, size, sensor, exposure, seed, target point, camera
 //! ```
 //! Directions and intensities are those seen from the target point: the image centre at the
 //! mean height of the object. For a rig (near LEDs) they hold only there.
@@ -50,10 +52,28 @@ pub struct RenderOutput {
     pub stack: Stack,
     /// True normals, H x W x 3.
     pub normals: Array3<f32>,
-    /// True depth, H x W.
+    /// True surface height z, H x W, millimetres.
     pub depth: Array2<f32>,
+    /// Height of the (orthographic) camera: depth along its axis is `camera_z - z`.
+    pub camera_z: f32,
     /// Where the light files' directions are seen from.
     pub target: V3,
+}
+
+/// The camera height of renders under directional lights, millimetres.
+pub const DISTANT_CAMERA_Z: f32 = 100.0;
+
+impl RenderOutput {
+    /// True depth along the camera axis, millimetres, 0 outside the mask.
+    pub fn depth_along_axis(&self) -> Array2<f32> {
+        let mut d = self.depth.mapv(|z| self.camera_z - z);
+        for (v, &m) in d.iter_mut().zip(&self.stack.mask) {
+            if !m {
+                *v = 0.0;
+            }
+        }
+        d
+    }
 }
 
 /// The view of a world at `size` pixels.
@@ -100,6 +120,10 @@ pub fn render(job: &RenderJob) -> RenderOutput {
         job.exposure_s,
         &mut Rng::new(derive(job.seed, u64::MAX)),
     );
+    let (rig, camera_z) = match &job.lights {
+        crate::lightset::LightSet::Rig(r) => (Some(r.model(&view)), r.camera_height()),
+        _ => (None, DISTANT_CAMERA_Z),
+    };
     let stack = Stack {
         names: (1..=frames.len()).map(|k| format!("{k:03}.png")).collect(),
         frames,
@@ -107,11 +131,13 @@ pub fn render(job: &RenderJob) -> RenderOutput {
         intensities,
         mask,
         dark: Some(dark),
+        rig,
     };
     RenderOutput {
         stack,
         normals,
         depth,
+        camera_z,
         target,
     }
 }
@@ -145,6 +171,8 @@ struct RenderMeta<'a> {
     seed: u64,
     cast_shadows: bool,
     target_mm: [f32; 3],
+    camera_mm: [f32; 3],
+    depth_gt: &'static str,
 }
 
 /// Writes `out` into `dir` as a DiLiGenT folder with `Normal_gt.npy`, `depth_gt.npy` and
@@ -152,7 +180,7 @@ struct RenderMeta<'a> {
 pub fn write(dir: &Path, job: &RenderJob, out: &RenderOutput) -> Result<(), WriteError> {
     rig_diligent::write_folder(dir, &out.stack)?;
     rig_diligent::npy::write_normals(&dir.join("Normal_gt.npy"), &out.normals)?;
-    rig_diligent::npy::write_map(&dir.join("depth_gt.npy"), &out.depth)?;
+    rig_diligent::npy::write_map(&dir.join("depth_gt.npy"), &out.depth_along_axis())?;
     let meta = RenderMeta {
         generator: format!("rig-sim {}", env!("CARGO_PKG_VERSION")),
         scene: &job.world.name,
@@ -164,6 +192,8 @@ pub fn write(dir: &Path, job: &RenderJob, out: &RenderOutput) -> Result<(), Writ
         seed: job.seed,
         cast_shadows: job.options.cast_shadows,
         target_mm: out.target.to_array(),
+        camera_mm: [job.world.center_mm[0], job.world.center_mm[1], out.camera_z],
+        depth_gt: "mm along the camera axis (looking down -z) from camera_mm",
     };
     let p = dir.join("render.json");
     std::fs::write(&p, serde_json::to_vec_pretty(&meta).expect("serialisable")).map_err(|source| {

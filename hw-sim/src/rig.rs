@@ -31,10 +31,10 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::render::Light;
 use crate::render::light::exponent_for_half_angle;
 use crate::render::math::{V3, v3};
 use crate::render::rng::Rng;
+use crate::render::{Light, View};
 
 /// What can go wrong loading a rig.
 #[derive(Debug, thiserror::Error)]
@@ -285,6 +285,44 @@ impl Rig {
             .iter()
             .map(|l| (l.position - target).normalize().to_array())
             .collect()
+    }
+
+    /// Height of the camera: the mean height of the LEDs, which sit around the lens.
+    pub fn camera_height(&self) -> f32 {
+        self.leds.iter().map(|l| l.position.z).sum::<f32>() / self.len() as f32
+    }
+
+    /// The rig model of this rig seen through the orthographic `view` from a camera at
+    /// [`Rig::camera_height`] (`rig_model.json`): one light per LED, the exact positions,
+    /// axes, profile and intensities the renderer uses, working distance to the aim point.
+    pub fn model(&self, view: &View) -> rig_diligent::RigModel {
+        use rig_diligent::rig_model::{CameraModel, FORMAT, PointLight, RigModel};
+        let cz = f64::from(self.camera_height());
+        let f = |v: V3| [v.x, v.y, v.z].map(f64::from);
+        RigModel {
+            format: FORMAT.into(),
+            name: self.name.clone(),
+            reference_mm: f64::from(self.reference_mm),
+            working_distance_mm: cz - f64::from(self.config.aim_mm[2]),
+            camera: CameraModel::Orthographic {
+                width: view.width,
+                height: view.height,
+                mm_per_pixel: f64::from(view.pixel),
+                position_mm: [f64::from(view.center[0]), f64::from(view.center[1]), cz],
+            },
+            lights: self
+                .leds
+                .iter()
+                .enumerate()
+                .map(|(i, l)| PointLight {
+                    led: Some(i),
+                    position_mm: f(l.position),
+                    axis: f(l.axis),
+                    mu: f64::from(self.exponent),
+                    intensity: l.intensity.map(f64::from),
+                })
+                .collect(),
+        }
     }
 
     /// Irradiance at `target` on a surface facing each LED, at full level: intensity,

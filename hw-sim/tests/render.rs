@@ -80,7 +80,7 @@ fn a_written_folder_reads_back_and_solves_to_its_ground_truth() {
         .unwrap();
     let depth = rig_diligent::npy::read_map(&dir.path().join("depth_gt.npy")).unwrap();
     assert_eq!(gt, out.normals);
-    assert_eq!(depth, out.depth);
+    assert_eq!(depth, out.depth_along_axis());
     assert_eq!(stack.len(), 96);
     // Divide by the intensities, then least squares on pixels lit by every light.
     let mut worst = 0.0f32;

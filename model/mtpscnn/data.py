@@ -1,14 +1,17 @@
 """rig-sim training data (`rig-sim-dataset/1`, CONTRACT.md): shards, batches, augmentation.
 
 # Layout
-- `Dataset`: every shard of a dataset folder, images memory-mapped (or moved whole to a
-  device for GPU training).
+- `Dataset`: every shard of one or more dataset folders (same Q and S), images
+  memory-mapped (or moved whole to a device for GPU training).
 - `Batcher`: random batches for training (random subset of images per batch, PS-FCN's
   rescale and crop, the eight flips/transpositions with the matching normal and light
   transforms) and fixed batches for validation; both end in `rms-v1` and `azimuth-v1`,
   done in torch, equal to `mtpscnn.preprocess` (a test compares them).
 - `write_dataset`: writes shards in the contract format (tests and smoke runs; the real data
   comes from ``rig-sim dataset``).
+- `lambertian_samples`: exact Lambertian blobs (tests; and the noise-free Lambertian check
+  set, ``python3 -m mtpscnn.data lambertian --out DIR``, where least squares is exact on
+  pixels that every light reaches).
 """
 
 from __future__ import annotations
@@ -32,24 +35,35 @@ class DatasetError(ValueError):
 
 
 class Dataset:
-    """All shards of one dataset folder.
+    """All shards of one dataset folder, or of several (in the order given; same Q and S).
 
     Attributes (numpy, or torch on `device` after `to`): ``images [N, Q, 3, S, S]`` f16,
     ``intensities [N, Q, 3]``, ``lights [N, Q, 3]``, ``normals [N, 3, S, S]``,
-    ``mask [N, S, S]``; ``meta`` is ``dataset.json``.
+    ``mask [N, S, S]``; ``meta`` is the first folder's ``dataset.json``, ``metas`` all of
+    them, ``roots`` the folders and ``shards`` the shard folders in sample order.
     """
 
-    def __init__(self, root: str | Path) -> None:
-        self.root = Path(root)
-        meta_path = self.root / "dataset.json"
-        if not meta_path.is_file():
-            raise DatasetError(f"{self.root}: no dataset.json (is this a rig-sim dataset folder?)")
-        self.meta = json.loads(meta_path.read_text())
-        if self.meta.get("format") != FORMAT:
-            raise DatasetError(f"{meta_path}: format {self.meta.get('format')!r}, expected {FORMAT!r}")
-        shards = sorted(p for p in self.root.glob("shard-*") if p.is_dir())
-        if not shards:
-            raise DatasetError(f"{self.root}: no shard-* folders")
+    def __init__(self, root: str | Path | list) -> None:
+        roots = [Path(r) for r in root] if isinstance(root, (list, tuple)) else [Path(root)]
+        if not roots:
+            raise DatasetError("no dataset folder given")
+        self.roots, self.root = roots, roots[0]
+        self.metas, shards = [], []
+        for r in roots:
+            meta_path = r / "dataset.json"
+            if not meta_path.is_file():
+                raise DatasetError(f"{r}: no dataset.json (is this a rig-sim dataset folder?)")
+            meta = json.loads(meta_path.read_text())
+            if meta.get("format") != FORMAT:
+                raise DatasetError(f"{meta_path}: format {meta.get('format')!r}, expected {FORMAT!r}")
+            found = sorted(p for p in r.glob("shard-*") if p.is_dir())
+            if not found:
+                raise DatasetError(f"{r}: no shard-* folders")
+            self.metas.append(meta)
+            shards += found
+        self.meta = self.metas[0]
+        self.shards = shards
+        self.root_label = " + ".join(str(r) for r in roots)
         parts: dict[str, list] = {k: [] for k in ("images", "intensities", "lights", "normals", "mask")}
         for sh in shards:
             for k in parts:
@@ -66,16 +80,25 @@ class Dataset:
         self.mask = np.concatenate(parts["mask"]).astype(np.uint8)
         n, q = self.lights.shape[:2]
         s = self.normals.shape[-1]
-        for a in self._images:
+        for a, sh in zip(self._images, shards):
             if a.ndim != 5 or a.shape[1:] != (q, 3, s, s):
-                raise DatasetError(f"{self.root}: images of shape {a.shape}, expected [N, {q}, 3, {s}, {s}]")
+                raise DatasetError(f"{sh}: images of shape {a.shape}, expected [N, {q}, 3, {s}, {s}] "
+                                   "(several folders must have the same images per sample and size)")
         if self.intensities.shape != (n, q, 3) or self.normals.shape != (n, 3, s, s) or self.mask.shape != (n, s, s):
-            raise DatasetError(f"{self.root}: arrays disagree on N, Q or S")
+            raise DatasetError(f"{self.root_label}: arrays disagree on N, Q or S")
         self.n, self.q, self.s = n, q, s
         self._device_images: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return self.n
+
+    def samples_info(self) -> list[dict]:
+        """Every sample's entry of its shard's ``samples.json`` (shape, material, ...), in order."""
+        out: list[dict] = []
+        for sh in self.shards:
+            f = sh / "samples.json"
+            out += json.loads(f.read_text()) if f.is_file() else [{} for _ in range(len(np.load(sh / "mask.npy", mmap_mode="r")))]
+        return out
 
     def images(self, idx: np.ndarray) -> np.ndarray:
         """Images of samples `idx` (f16, ``[len(idx), Q, 3, S, S]``), read from the shards."""
@@ -124,6 +147,11 @@ def rms_torch(images: torch.Tensor, intensities: torch.Tensor, mask: torch.Tenso
     s = x.square().mean(dim=(1, 2), keepdim=True).sqrt()
     good = s > RMS_EPS
     return torch.where(good, x / torch.where(good, s, torch.ones_like(s)), torch.zeros_like(x))
+
+
+def pixel_lights(lights: torch.Tensor, h: int, w: int) -> torch.Tensor:
+    """Distant lights ``[B, Q, 3]`` as the constant per-pixel map ``[B, Q, 3, H, W]`` (contract v2)."""
+    return lights[..., None, None].expand(*lights.shape, h, w).contiguous()
 
 
 def finish(images, intensities, lights, mask, normals) -> dict[str, torch.Tensor]:
@@ -271,19 +299,24 @@ def write_dataset(root: str | Path, samples: dict[str, np.ndarray], shard_size: 
     return root
 
 
-def lambertian_samples(n: int, q: int, s: int, seed: int = 0) -> dict[str, np.ndarray]:
-    """Lambertian blobs under random lights (attached shadows only): exact, cheap test data."""
+def lambertian_samples(n: int, q: int, s: int, seed: int = 0, polar_deg: tuple[float, float] | None = None,
+                       intensity_spread: float = 0.4, relief: float = 0.25) -> dict[str, np.ndarray]:
+    """Lambertian blobs under random distant lights (attached shadows only, no noise): exact,
+    cheap data. Heights: four Gaussian bumps of amplitude up to `relief` x S. Lights: uniform
+    in solid angle with ``cos(polar)`` in [0.2, 1] (to 78 deg), or over the polar range
+    `polar_deg` (degrees); intensities 1 +- `intensity_spread`."""
     rng = np.random.default_rng(seed)
     yy, xx = np.mgrid[0:s, 0:s].astype(np.float64)
     normals = np.zeros((n, 3, s, s), np.float32)
     mask = np.zeros((n, s, s), np.uint8)
     images = np.zeros((n, q, 3, s, s), np.float32)
     lights = np.zeros((n, q, 3), np.float32)
-    ints = rng.uniform(0.6, 1.4, size=(n, q, 3)).astype(np.float32)
+    ints = rng.uniform(1 - intensity_spread, 1 + intensity_spread, size=(n, q, 3)).astype(np.float32)
+    cos_lo, cos_hi = (0.2, 1.0) if polar_deg is None else (math.cos(math.radians(polar_deg[1])), math.cos(math.radians(polar_deg[0])))
     for i in range(n):
         h = np.zeros((s, s))
         for _ in range(4):
-            cx, cy, r, a = rng.uniform(0, s), rng.uniform(0, s), rng.uniform(s / 6, s / 2), rng.uniform(-1, 1) * s / 4
+            cx, cy, r, a = rng.uniform(0, s), rng.uniform(0, s), rng.uniform(s / 6, s / 2), rng.uniform(-1, 1) * s * relief
             h += a * np.exp(-((xx - cx) ** 2 + (yy - cy) ** 2) / (2 * r * r))
         gy, gx = np.gradient(h)  # rows go down: y = -row
         nrm = np.stack([-gx, gy, np.ones_like(h)])
@@ -292,10 +325,42 @@ def lambertian_samples(n: int, q: int, s: int, seed: int = 0) -> dict[str, np.nd
         m[: rng.integers(0, s // 4), :] = False  # some background
         normals[i] = nrm * m
         mask[i] = m
-        theta = np.arccos(rng.uniform(0.2, 1.0, size=q))
+        theta = np.arccos(rng.uniform(cos_lo, cos_hi, size=q))
         phi = rng.uniform(-math.pi, math.pi, size=q)
         lights[i] = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], 1)
         albedo = rng.uniform(0.2, 0.9, size=3)
         shade = np.maximum(np.einsum("qc,chw->qhw", lights[i], nrm), 0) * m
         images[i] = (shade[:, None] * albedo[None, :, None, None] * ints[i][:, :, None, None] * 0.8)
     return {"images": images, "intensities": ints, "lights": lights, "normals": normals, "mask": mask}
+
+
+#: The Lambertian check set: DiLiGenT-like polar angles of the lights, and a relief whose
+#: normals are tilted 35 deg on average (about 30 % of the pixels miss at least one of 16 lights).
+CHECK_POLAR_DEG = (5.0, 55.0)
+CHECK_RELIEF = 0.6
+
+
+def main(argv: list[str] | None = None) -> None:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python3 -m mtpscnn.data", description="Write synthetic dataset folders.")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    lam = sub.add_parser("lambertian", help="the noise-free Lambertian check set (least squares is exact on fully lit pixels)")
+    lam.add_argument("--out", required=True)
+    lam.add_argument("--samples", type=int, default=100)
+    lam.add_argument("--images", type=int, default=32)
+    lam.add_argument("--size", type=int, default=48)
+    lam.add_argument("--seed", type=int, default=11)
+    lam.add_argument("--polar", type=float, nargs=2, default=list(CHECK_POLAR_DEG), metavar=("MIN", "MAX"))
+    lam.add_argument("--relief", type=float, default=CHECK_RELIEF)
+    a = ap.parse_args(argv)
+    meta = {"generator": "mtpscnn.data lambertian", "seed": a.seed,
+            "arguments": {"samples": a.samples, "images": a.images, "size": a.size, "polar_deg": a.polar,
+                          "relief": a.relief, "noise": False, "shadows": "attached only"}}
+    root = write_dataset(a.out, lambertian_samples(a.samples, a.images, a.size, a.seed, tuple(a.polar), relief=a.relief),
+                         meta=meta)
+    print(f"wrote {a.samples} Lambertian samples to {root}")
+
+
+if __name__ == "__main__":
+    main()

@@ -71,6 +71,30 @@ class Cnn:
         card = Path(path).with_suffix(".json")
         self.card = json.loads(card.read_text()) if card.is_file() else {}
         self.radius = int(self.card.get("receptive_radius", 3))
+        # contract v2 takes lights per pixel [B, Q, 3, H, W], v1 per image [B, Q, 3]
+        ranks = {i.name: len(i.shape) for i in self.session.get_inputs()}
+        self.pixel_lights = ranks.get("lights") == 5
+        self.wants_prior = "prior" in ranks  # the mtpscnn-prior variant: least squares as input
+
+    def run(self, images: np.ndarray, lights: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """One stack: ``images [Q, 3, H, W]`` (preprocessed, canonical order), distant
+        ``lights [Q, 3]`` (or per pixel ``[Q, 3, H, W]`` for a v2 model), ``mask [H, W]``;
+        returns ``[3, H, W]``."""
+        h, w = mask.shape
+        lights = np.asarray(lights, np.float32)
+        distant = lights if lights.ndim == 2 else None
+        if self.pixel_lights and lights.ndim == 2:
+            lights = np.ascontiguousarray(np.broadcast_to(lights[:, :, None, None], (*lights.shape, h, w)))
+        elif not self.pixel_lights and lights.ndim != 2:
+            raise ValueError("a mtpscnn-onnx/1 model takes one light direction per image")
+        feed = {"images": images[None], "lights": lights[None], "mask": mask[None, None].astype(np.float32)}
+        if self.wants_prior:
+            if distant is None:
+                raise ValueError("the least-squares prior is computed here for distant lights only")
+            frames = np.transpose(images, (0, 2, 3, 1))
+            prior = least_squares(frames, distant, np.ones((len(frames), 3), np.float32), mask != 0)
+            feed["prior"] = np.ascontiguousarray(np.transpose(prior, (2, 0, 1)))[None]
+        return self.session.run(None, feed)[0][0]
 
     def normals(self, frames, lights, intensities, mask) -> np.ndarray:
         """One pass over all given frames: ``[H, W, 3]`` normals, 0 off the mask."""
@@ -80,8 +104,7 @@ class Cnn:
         x0, x1 = max(xs.min() - r, 0), min(xs.max() + r + 1, mask.shape[1])
         crop = (slice(y0, y1), slice(x0, x1))
         images, lts, _ = preprocess(frames[:, crop[0], crop[1]], lights, intensities, mask[crop])
-        out = self.session.run(None, {"images": images[None], "lights": lts[None],
-                                      "mask": mask[crop][None, None].astype(np.float32)})[0][0]
+        out = self.run(images, lts, mask[crop])
         n = np.zeros((*mask.shape, 3), np.float32)
         n[crop] = np.transpose(out, (1, 2, 0))
         return n * mask[..., None]

@@ -23,9 +23,7 @@ from .preprocess import preprocess
 
 
 def evaluate_dataset(models: dict[str, Cnn], ds: Dataset, images: int, seed: int = 7) -> dict:
-    classes = []
-    for sh in sorted(ds.root.glob("shard-*")):
-        classes += [m.get("material", {}).get("class", "?") for m in json.loads((sh / "samples.json").read_text())]
+    classes = [m.get("material", {}).get("class", "?") for m in ds.samples_info()]
     rng = np.random.default_rng(seed)
     q = min(images, ds.q)
     sums: dict = defaultdict(lambda: defaultdict(float))
@@ -38,9 +36,7 @@ def evaluate_dataset(models: dict[str, Cnn], ds: Dataset, images: int, seed: int
         preds = {"least_squares": least_squares(frames, lights, ints, mask)}
         images_, lts, _ = preprocess(frames, lights, ints, mask)
         for name, cnn in models.items():
-            out = cnn.session.run(None, {"images": images_[None], "lights": lts[None],
-                                         "mask": mask[None, None].astype(np.float32)})[0][0]
-            preds[name] = np.transpose(out, (1, 2, 0))
+            preds[name] = np.transpose(cnn.run(images_, lts, mask), (1, 2, 0))
         n = int(mask.sum())
         for c in (classes[i], "all"):
             counts[c] += n

@@ -1,4 +1,4 @@
-"""ONNX export (contract `mtpscnn-onnx/1`, opset 17, dynamic B, Q, H, W) and the model card.
+"""ONNX export (contracts `mtpscnn-onnx/2` and /1, opset 17, dynamic B, Q, H, W) and the model card.
 
 Command line::
 
@@ -7,7 +7,9 @@ Command line::
 
 The card (``<name>.json`` beside ``<name>.onnx``) is built from the checkpoint's
 configuration, training record and validation figures; ``--eval-json`` adds evaluation
-figures (see `mtpscnn.evaluate`).
+figures (see `mtpscnn.evaluate`). The contract follows the configuration: v2 (circular
+frame padding, per-pixel lights ``[B, Q, 3, H, W]``) for new models, v1 (zero padding,
+``[B, Q, 3]``) for checkpoints written before v2.
 """
 
 from __future__ import annotations
@@ -20,34 +22,77 @@ from pathlib import Path
 
 import torch
 
-from .net import MTPSCNN, Config, count_parameters
+from .net import CONTRACTS, MTPSCNN, PRIOR_CONTRACT, Config, count_parameters
 from .preprocess import ORDER, PREPROCESS
 
-CONTRACT = "mtpscnn-onnx/1"
+CONTRACT = "mtpscnn-onnx/2"  # what new models export to
+CONTRACT_V1 = "mtpscnn-onnx/1"  # older models (zero padding, [B, Q, 3] lights); the daemon still runs them
 OPSET = 17
 INPUTS = ("images", "lights", "mask")
 OUTPUTS = ("normals",)
 DYNAMIC_AXES = {
     "images": {0: "B", 1: "Q", 3: "H", 4: "W"},
-    "lights": {0: "B", 1: "Q"},
+    "lights": {0: "B", 1: "Q", 3: "H", 4: "W"},
     "mask": {0: "B", 2: "H", 3: "W"},
     "normals": {0: "B", 2: "H", 3: "W"},
 }
+DYNAMIC_AXES_V1 = {**DYNAMIC_AXES, "lights": {0: "B", 1: "Q"}}
+#: The `mtpscnn-prior` variant: v2's inputs and a least-squares normal map.
+INPUTS_PRIOR = INPUTS + ("prior",)
+DYNAMIC_AXES_PRIOR = {**DYNAMIC_AXES, "prior": {0: "B", 2: "H", 3: "W"}}
 
 
-def example_inputs(b: int = 1, q: int = 8, h: int = 16, w: int = 16, seed: int = 0):
-    """Random contract-shaped inputs ``(images, lights, mask)``."""
+def dynamic_axes(contract: str) -> dict:
+    if contract == PRIOR_CONTRACT:
+        return DYNAMIC_AXES_PRIOR
+    if contract not in CONTRACTS:
+        raise ValueError(f"unknown contract {contract!r}")
+    return DYNAMIC_AXES if contract == CONTRACT else DYNAMIC_AXES_V1
+
+
+def input_names(config: Config) -> tuple[str, ...]:
+    return INPUTS_PRIOR if config.prior else INPUTS
+
+
+def example_inputs(b: int = 1, q: int = 8, h: int = 16, w: int = 16, seed: int = 0, pixel: bool = True):
+    """Random contract-shaped inputs ``(images, lights, mask)``.
+
+    With `pixel` (contract v2) the lights are per pixel ``[B, Q, 3, H, W]``: near LEDs at
+    random positions about 1.5 to 3 image widths above a plane, each pixel's direction toward
+    each LED (so the direction varies across the image). Without, ``[B, Q, 3]``.
+    """
     g = torch.Generator().manual_seed(seed)
     images = torch.rand(b, q, 3, h, w, generator=g)
-    lights = torch.randn(b, q, 3, generator=g)
-    lights[..., 2] = lights[..., 2].abs() + 0.2
-    lights = lights / lights.norm(dim=-1, keepdim=True)
     mask = (torch.rand(b, 1, h, w, generator=g) > 0.2).float()
+    if pixel:
+        s = float(max(h, w))
+        led = torch.randn(b, q, 3, generator=g) * s
+        led[..., 2] = (led[..., 2].abs() * 0.5 + 1.5 * s)
+        ys, xs = torch.meshgrid(torch.arange(h, dtype=torch.float32), torch.arange(w, dtype=torch.float32), indexing="ij")
+        point = torch.stack([xs - (w - 1) / 2, (h - 1) / 2 - ys, torch.zeros_like(xs)])  # x right, y up
+        lights = led[..., None, None] - point  # [B, Q, 3, H, W]
+        lights = lights / lights.norm(dim=2, keepdim=True)
+    else:
+        lights = torch.randn(b, q, 3, generator=g)
+        lights[..., 2] = lights[..., 2].abs() + 0.2
+        lights = lights / lights.norm(dim=-1, keepdim=True)
     return images * mask.unsqueeze(1), lights, mask
 
 
+def model_inputs(model: MTPSCNN, b: int = 1, q: int = 8, h: int = 16, w: int = 16, seed: int = 0):
+    """`example_inputs` in the layout of `model`'s contract (with a random unit ``prior``
+    normal map facing the camera for the `mtpscnn-prior` variant)."""
+    x = example_inputs(b, q, h, w, seed, pixel=model.config.lights == "pixel")
+    if model.config.prior:
+        g = torch.Generator().manual_seed(seed + 1)
+        prior = torch.randn(b, 3, h, w, generator=g)
+        prior[:, 2] = prior[:, 2].abs() + 0.5
+        x = (*x, prior / prior.norm(dim=1, keepdim=True) * x[2])
+    return x
+
+
 def export_onnx(model: MTPSCNN, path: str | Path) -> Path:
-    """Write `model` (in eval mode) to `path` as an opset-17 ONNX graph."""
+    """Write `model` (in eval mode) to `path` as an opset-17 ONNX graph of its contract."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     was_training = model.training
@@ -56,13 +101,13 @@ def export_onnx(model: MTPSCNN, path: str | Path) -> Path:
         warnings.simplefilter("ignore", DeprecationWarning)
         torch.onnx.export(
             model,
-            example_inputs(),
+            model_inputs(model),
             str(path),
             dynamo=False,  # the TorchScript exporter: no onnxscript needed, plain ops
             opset_version=OPSET,
-            input_names=list(INPUTS),
+            input_names=list(input_names(model.config)),
             output_names=list(OUTPUTS),
-            dynamic_axes=DYNAMIC_AXES,
+            dynamic_axes=dynamic_axes(model.config.contract),
             do_constant_folding=True,
         )
     model.train(was_training)
@@ -88,7 +133,7 @@ def make_card(
     """The model card of CONTRACT.md for an exported `model`."""
     cfg: Config = model.config
     card = {
-        "contract": CONTRACT,
+        "contract": cfg.contract,
         "preprocess": PREPROCESS,
         "order": ORDER,
         "receptive_radius": cfg.receptive_radius,
@@ -125,6 +170,7 @@ def main(argv: list[str] | None = None) -> None:
     src.add_argument("--checkpoint", help="a checkpoint written by mtpscnn.train")
     src.add_argument("--random", action="store_true", help="random weights (for wiring tests)")
     ap.add_argument("--width", type=int, default=32, help="with --random")
+    ap.add_argument("--v1", action="store_true", help="with --random: a mtpscnn-onnx/1 model")
     ap.add_argument("--profile", default=None, help="card's profile (default: the checkpoint's)")
     ap.add_argument("--eval-json", help="evaluation figures to put in the card")
     ap.add_argument("--training-note", help="a line on where the training data came from, for the card")
@@ -132,7 +178,7 @@ def main(argv: list[str] | None = None) -> None:
     a = ap.parse_args(argv)
     if a.random:
         torch.manual_seed(0)
-        model, training, validation, profile = MTPSCNN(Config(width=a.width)).eval(), None, None, "untrained"
+        model, training, validation, profile = MTPSCNN(Config.v1(width=a.width) if a.v1 else Config(width=a.width)).eval(), None, None, "untrained"
     else:
         model, ck = load_checkpoint(a.checkpoint)
         training, validation, profile = ck.get("training"), ck.get("validation"), ck.get("profile")

@@ -1,11 +1,13 @@
 import json
+import math
 
 import numpy as np
 import onnxruntime as ort
+import pytest
 import torch
 
 from mtpscnn import train
-from mtpscnn.data import Batcher, Dataset, lambertian_samples, write_dataset
+from mtpscnn.data import Batcher, Dataset, lambertian_samples, pixel_lights, write_dataset
 from mtpscnn.export import INPUTS, export_onnx, load_checkpoint, make_card
 
 
@@ -39,8 +41,10 @@ def test_training_lowers_validation_error_and_writes_run(tmp_path):
     onnx_path = export_onnx(model, tmp_path / "m.onnx")
     card = make_card(model, onnx_path, ck["profile"], ck["training"], ck["validation"])
     assert card["profile"] == "tiny" and card["training"]["samples"] == 24
+    assert card["contract"] == "mtpscnn-onnx/2" and card["config"]["padding"] == "circular"
     b = next(Batcher(Dataset(va), crop=16).val_batches(8))
-    out = ort.InferenceSession(str(onnx_path)).run(None, {k: b[k].numpy() for k in INPUTS})[0]
+    feed = {k: b[k].numpy() for k in INPUTS} | {"lights": pixel_lights(b["lights"], 24, 24).numpy()}
+    out = ort.InferenceSession(str(onnx_path)).run(None, feed)[0]
     with torch.no_grad():
         np.testing.assert_allclose(out, model(b["images"], b["lights"], b["mask"]).numpy(), atol=1e-5)
 
@@ -77,6 +81,111 @@ def test_lr_follows_a_cosine_to_its_floor():
     assert train.lr_at(p, 0.0) == p.lr
     assert abs(train.lr_at(p, 1.0) - p.lr * p.lr_final) < 1e-12
     assert train.lr_at(p, 0.3) > train.lr_at(p, 0.6)
+
+
+def test_cpu32_profile_is_the_long_cpu_recipe():
+    p = train.PROFILES["cpu32"]
+    assert (p.width, p.m, p.n, p.k, p.l, p.batch, p.images_min, p.images_max, p.crop) == (32, 5, 3, 3, 3, 16, 16, 16, 32)
+    assert (p.lr, p.loss, p.threads, p.minutes) == (1e-3, "angular", 1, None) and p.steps >= 100_000
+    # the schedule is steps only: a day's pause or a slow machine does not move it
+    state = {"step": 1000, "wall_s": 1e9, "schedule_steps": p.steps}
+    assert train.lr_at(p, train.progress_of(p, state)) == train.lr_at(p, 1000 / p.steps)
+
+
+def test_angular_loss_is_the_mean_angle_and_has_finite_gradients():
+    torch.manual_seed(0)
+    gt = torch.nn.functional.normalize(torch.randn(2, 3, 5, 5), dim=1)
+    pred = torch.nn.functional.normalize(gt + 0.3 * torch.randn(2, 3, 5, 5), dim=1)
+    mask = (torch.rand(2, 1, 5, 5) > 0.3).float()
+    want = torch.acos((pred * gt).sum(1).clamp(-1, 1))[mask[:, 0] > 0].mean()
+    torch.testing.assert_close(train.angular_loss(pred, gt, mask), want, atol=1e-5, rtol=0)
+    s, c = train.angular_error_deg(pred, gt, mask)
+    assert abs(math.degrees(float(want)) - s / c) < 1e-3
+    exact = gt.clone().requires_grad_(True)  # a perfect prediction: acos' slope is infinite at 1
+    train.angular_loss(exact, gt, mask).backward()
+    assert torch.isfinite(exact.grad).all()
+    assert float(train.cosine_loss(gt, gt, mask)) == pytest.approx(0.0, abs=1e-6)
+
+
+def lrs(run):
+    return [(e["step"], e["lr"]) for e in log(run) if e["event"] == "step"]
+
+
+def test_resume_keeps_the_one_schedule(tmp_path):
+    # One run of 12 steps against 6 steps, then a resume (another day: other --steps and a
+    # session limit) to 12: the same learning rates at every step, the cosine does not restart.
+    tr, va = datasets(tmp_path)
+    common = ["--profile", "tiny", "--data", tr, "--val", va, "--no-progress", "--log-every", "1",
+              "--epoch-steps", "1000", "--schedule-steps", "20", "--minutes", "1000"]
+    train.main(common + ["--run", str(tmp_path / "whole"), "--steps", "12"])
+    train.main(common + ["--run", str(tmp_path / "parts"), "--steps", "6"])
+    ck = torch.load(tmp_path / "parts" / "last.pt", weights_only=False)
+    assert ck["state"]["schedule_steps"] == 20 and ck["training"]["schedule_steps"] == 20
+    train.main(["--run", str(tmp_path / "parts"), "--resume", "--steps", "12", "--session-minutes", "60",
+                "--no-progress"])
+    whole, parts = lrs(tmp_path / "whole"), lrs(tmp_path / "parts")
+    assert [s for s, _ in parts] == list(range(1, 13))
+    np.testing.assert_allclose([lr for _, lr in parts], [lr for _, lr in whole], rtol=1e-12)
+    p = train.PROFILES["tiny"]
+    assert parts[-1][1] == pytest.approx(train.lr_at(p, 11 / 20))  # step 12 runs at progress 11/20
+    assert log(tmp_path / "parts")[-1]["event"] == "end"
+
+
+def test_session_minutes_stops_a_session_without_touching_the_schedule(tmp_path):
+    tr, va = datasets(tmp_path)
+    run = tmp_path / "run"
+    train.main(["--profile", "tiny", "--data", tr, "--val", va, "--run", str(run), "--no-progress", "--steps", "50",
+                "--session-minutes", "0", "--log-every", "1"])
+    end = log(run)[-1]
+    assert end["event"] == "end" and end["reason"] == "session" and end["step"] == 0
+
+
+def test_check_sets_report_the_network_beside_least_squares(tmp_path):
+    # The noise-free Lambertian check set: least squares is exact on pixels every light reaches
+    # (up to the float16 storage), over all pixels it suffers from attached shadows.
+    tr, va = datasets(tmp_path)
+    check = write_dataset(tmp_path / "check", lambertian_samples(6, 16, 20, seed=9, polar_deg=(5, 55), relief=0.6))
+    run = tmp_path / "run"
+    train.main(["--profile", "tiny", "--data", tr, "--val", va, "--check", str(check), "--run", str(run),
+                "--no-progress", "--steps", "2", "--val-images", "16"])
+    vals = [e for e in log(run) if e["event"] == "val"]
+    assert vals[-1]["least_squares_deg"] < 2 and set(vals[-1]["parts"]) == {"val"}
+    c = vals[-1]["checks"]["check"]
+    assert c["ls_lit"] < 0.2 and c["ls"] > c["ls_lit"] and 0.2 < c["lit_fraction"] < 1.0
+    assert c["net"] > 5 * c["ls_lit"]  # two steps of training are not least squares
+    ck = torch.load(run / "best.pt", weights_only=False)
+    assert ck["validation"]["checks"]["check"]["ls_lit"] == c["ls_lit"]
+
+
+def test_training_reads_several_dataset_folders(tmp_path):
+    a = write_dataset(tmp_path / "a", lambertian_samples(5, 12, 24, seed=1))
+    b = write_dataset(tmp_path / "b", lambertian_samples(7, 12, 24, seed=2), shard_size=3)
+    ds = Dataset([a, b])
+    assert len(ds) == 12 and len(ds.shards) == 4 and len(ds.samples_info()) == 12
+    np.testing.assert_array_equal(ds.images(np.array([6]))[0], np.load(b / "shard-00000" / "images.npy")[1])
+    _, va = datasets(tmp_path)
+    run = tmp_path / "run"
+    train.main(["--profile", "tiny", "--data", str(a), str(b), "--val", va, str(a), "--run", str(run), "--no-progress",
+                "--steps", "2"])
+    assert log(run)[0]["train_samples"] == 12
+    v = [e for e in log(run) if e["event"] == "val"][-1]  # each validation folder, and pooled over pixels
+    assert set(v["parts"]) == {"val", "a"}
+    px = {k: p["pixels"] for k, p in v["parts"].items()}
+    pooled = sum(p["net"] * px[k] for k, p in v["parts"].items()) / sum(px.values())
+    assert abs(v["mean_angular_error_deg"] - pooled) < 0.01
+    ck = torch.load(run / "last.pt", weights_only=False)
+    assert ck["training"]["dataset"] == "a + b"
+
+
+def test_cpu32_checkpoint_with_adam_state_is_small(tmp_path):
+    # The run folder's resume files are committed: width 32 with Adam's moments well under 2 MB.
+    model = train.MTPSCNN(train.Config(width=32))
+    opt = torch.optim.Adam(model.parameters())
+    model(*[torch.rand(1, 4, 3, 8, 8), torch.nn.functional.normalize(torch.rand(1, 4, 3), dim=-1),
+            torch.ones(1, 1, 8, 8)]).sum().backward()
+    opt.step()
+    torch.save({"model": model.state_dict(), "optimizer": opt.state_dict()}, tmp_path / "c.pt")
+    assert (tmp_path / "c.pt").stat().st_size < 1_000_000
 
 
 def test_init_warm_starts_from_another_runs_weights(tmp_path):

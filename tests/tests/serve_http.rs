@@ -92,6 +92,13 @@ impl Daemon {
     }
 }
 
+fn npy_map(bytes: &[u8]) -> ndarray::Array2<f32> {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("m.npy");
+    std::fs::write(&p, bytes).unwrap();
+    rig_diligent::npy::read_map(&p).unwrap()
+}
+
 fn npy(bytes: &[u8]) -> NormalMap {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("n.npy");
@@ -194,6 +201,65 @@ async fn capture_over_http_follow_events_and_check_the_normals() {
         .as_f64()
         .unwrap();
     assert!((ours.mean_deg - reported).abs() < 1e-6);
+
+    // The capture carries its rig model, and its depth is where the truth is.
+    let model: Value =
+        serde_json::from_slice(&d.bytes(&format!("{location}/rig_model.json")).await).unwrap();
+    assert_eq!(model["format"], "rig-model/1");
+    assert_eq!(model["lights"].as_array().unwrap().len(), q);
+    assert_eq!(
+        capture["quality"]["lighting"]["lighting"], "near",
+        "{capture}"
+    );
+    let depth = npy_map(&d.bytes(&format!("{location}/depth.npy")).await);
+    let true_depth = npy_map(&d.bytes(&format!("{location}/ground-truth/depth.npy")).await);
+    let rms = rig_diligent::metrics::rms_over_mask(&depth, &true_depth, &mask);
+    let reported = capture["quality"]["ground_truth"]["depth_rms_mm"]
+        .as_f64()
+        .unwrap();
+    assert!((rms - reported).abs() < 1e-6, "{rms} vs {reported}");
+    let mean_true = true_depth
+        .iter()
+        .zip(&mask)
+        .filter(|(_, m)| **m)
+        .map(|(d, _)| f64::from(*d))
+        .sum::<f64>()
+        / mask.iter().filter(|m| **m).count() as f64;
+    // The shape, the mean offset taken out, against a flat plane at the true mean depth.
+    let inside: Vec<(f64, f64)> = depth
+        .iter()
+        .zip(&true_depth)
+        .zip(&mask)
+        .filter(|(_, m)| **m)
+        .map(|((a, b), _)| (f64::from(*a), f64::from(*b)))
+        .collect();
+    let n = inside.len() as f64;
+    let offset = inside.iter().map(|(a, b)| a - b).sum::<f64>() / n;
+    let shape = (inside
+        .iter()
+        .map(|(a, b)| (a - b - offset).powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt();
+    let flat = (inside
+        .iter()
+        .map(|(_, b)| (b - mean_true).powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt();
+    println!(
+        "depth rms {rms:.3} mm at a mean depth of {mean_true:.1} mm; offset {offset:.2} mm, \
+         shape rms {shape:.3} mm against {flat:.3} mm for a flat plane"
+    );
+    // The default part is metal: no Lambertian fit fixes its distance, so its depth stays
+    // near the working distance (78 mm; the part stands up to 16 mm nearer).
+    assert!(
+        rms.is_finite() && rms < 0.3 * mean_true,
+        "depth rms {rms} mm"
+    );
+    assert!(shape < flat, "shape rms {shape} mm, a plane {flat} mm");
+    let mesh = d.bytes(&format!("{location}/mesh.ply")).await;
+    assert!(mesh.starts_with(b"ply\nformat binary_little_endian 1.0\n"));
 
     // The least-squares baseline on the same capture: its archive, uploaded back.
     let tar = d.bytes(&format!("{location}/archive.tar")).await;

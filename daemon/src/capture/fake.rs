@@ -213,6 +213,7 @@ impl Sequencer for FakeSequencer {
                 intensities: Vec::new(),
                 mask: mask.clone(),
                 dark: Some(Array3::from_elem((h, w, 3), ambient)),
+                rig: None,
             };
             for (k, &led) in leds.iter().enumerate() {
                 self.lit.store(true, Ordering::SeqCst);
@@ -241,6 +242,7 @@ impl Sequencer for FakeSequencer {
             Ok(Captured {
                 stack,
                 ground_truth: Some(gt),
+                ground_truth_depth: None,
                 versions,
             })
         })
@@ -380,6 +382,9 @@ impl Reconstructor for FakeReconstructor {
             normals,
             figures,
             versions,
+            depth: None,
+            mesh: None,
+            lighting: None,
         })
     }
 }

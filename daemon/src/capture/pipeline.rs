@@ -76,17 +76,23 @@ pub(super) async fn after_capture(
     let Captured {
         stack,
         ground_truth,
+        ground_truth_depth,
         ..
     } = captured;
     let stack = Arc::new(stack);
     let ground_truth = ground_truth.map(Arc::new);
+    let ground_truth_depth = ground_truth_depth.map(Arc::new);
 
     let t = Instant::now();
     let store = sh.store.clone();
     let mut m = meta.clone();
-    let (s, gt) = (stack.clone(), ground_truth.clone());
+    let (s, gt, gtd) = (
+        stack.clone(),
+        ground_truth.clone(),
+        ground_truth_depth.clone(),
+    );
     let written = tokio::task::spawn_blocking(move || {
-        let r = store.write_stack(&mut m, &s, gt.as_deref());
+        let r = store.write_stack(&mut m, &s, gt.as_deref(), gtd.as_deref());
         (m, r)
     })
     .await;
@@ -190,6 +196,7 @@ pub(super) async fn after_capture(
         return;
     }
     meta.quality.solver = r.figures.clone();
+    meta.quality.lighting = r.lighting.clone();
     meta.versions.extend(r.versions.clone());
     if let Some(gt) = &ground_truth {
         match ErrorStats::compare(&r.normals, gt, &stack.mask) {
@@ -200,6 +207,12 @@ pub(super) async fn after_capture(
                     median_deg: e.median_deg,
                     under_10: e.under_10,
                     under_20: e.under_20,
+                    depth_rms_mm: match (&r.depth, &ground_truth_depth) {
+                        (Some(d), Some(t)) if stack.rig.is_some() && d.dim() == t.dim() => {
+                            Some(rig_diligent::metrics::rms_over_mask(d, t, &stack.mask))
+                        }
+                        _ => None,
+                    },
                 })
             }
             Err(e) => tracing::warn!(id = %meta.id, error = %e, "no ground-truth comparison"),
@@ -209,7 +222,12 @@ pub(super) async fn after_capture(
     let store = sh.store.clone();
     let mut m = meta.clone();
     let written = tokio::task::spawn_blocking(move || {
-        let res = store.write_outputs(&mut m, &r.normals, &stack.mask);
+        let res = store.write_outputs(
+            &mut m,
+            &r.normals,
+            &stack.mask,
+            r.depth.as_ref().zip(r.mesh.as_deref()),
+        );
         (m, res)
     })
     .await;

@@ -37,6 +37,9 @@ pub struct Calibration {
     pub intensities: Vec<[f32; 3]>,
     /// The object mask; none: found in each capture from its frames ([`auto_mask`]).
     pub mask: Option<Array2<bool>>,
+    /// The rig model with one light per LED, by LED number (`rig_model.json`); each
+    /// capture stores the lights it lit. None: distant lights only.
+    pub rig: Option<rig_diligent::RigModel>,
 }
 
 impl Calibration {
@@ -78,8 +81,17 @@ pub struct RigSequencer {
     lights: Arc<dyn LightController>,
     camera: Arc<dyn Camera>,
     calibration: Calibration,
-    ground_truth: Option<NormalMap>,
+    ground_truth: Option<SimTruth>,
     options: SequencerOptions,
+}
+
+/// What a simulated rig knows of its scene.
+#[derive(Clone, Debug)]
+pub struct SimTruth {
+    /// True unit normals, H x W x 3.
+    pub normals: NormalMap,
+    /// True depth along the camera axis, millimetres, H x W.
+    pub depth: Array2<f32>,
 }
 
 impl std::fmt::Debug for RigSequencer {
@@ -119,7 +131,7 @@ impl RigSequencer {
         lights: Arc<dyn LightController>,
         camera: Arc<dyn Camera>,
         calibration: Calibration,
-        ground_truth: Option<NormalMap>,
+        ground_truth: Option<SimTruth>,
         options: SequencerOptions,
     ) -> RigSequencer {
         RigSequencer {
@@ -358,6 +370,20 @@ impl Sequencer for RigSequencer {
                 frames: images,
                 mask,
                 dark: Some(dark),
+                rig: match &self.calibration.rig {
+                    None => None,
+                    Some(r) if r.camera.size() == (h, w) => {
+                        let idx: Vec<usize> = leds.iter().map(|&l| usize::from(l)).collect();
+                        Some(r.select(&idx))
+                    }
+                    Some(r) => {
+                        let (rh, rw) = r.camera.size();
+                        return Err(format!(
+                            "the rig model's camera is {rw}x{rh}, the frames {w}x{h}"
+                        )
+                        .into());
+                    }
+                },
             };
             let mut versions = BTreeMap::new();
             versions.insert(
@@ -378,7 +404,8 @@ impl Sequencer for RigSequencer {
             }
             Ok(Captured {
                 stack,
-                ground_truth: self.ground_truth.clone(),
+                ground_truth: self.ground_truth.as_ref().map(|t| t.normals.clone()),
+                ground_truth_depth: self.ground_truth.as_ref().map(|t| t.depth.clone()),
                 versions,
             })
         })

@@ -560,6 +560,7 @@ async fn uploads_are_reconstructed_on_the_worker_pool() {
         intensities: Vec::new(),
         mask: mask.clone(),
         dark: None,
+        rig: None,
     };
     for k in 0..6u16 {
         let l = fake::ring_light(k, 6);

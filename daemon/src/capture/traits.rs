@@ -55,6 +55,9 @@ pub struct Captured {
     pub stack: Stack,
     /// The true normals, where the rig knows them (the simulated rig).
     pub ground_truth: Option<NormalMap>,
+    /// The true depth along the camera axis (millimetres, zero off the mask), where the rig
+    /// knows it.
+    pub ground_truth_depth: Option<ndarray::Array2<f32>>,
     /// Versions to record with the capture (`camera`, `controller-firmware`, ...).
     pub versions: BTreeMap<String, String>,
 }
@@ -82,6 +85,12 @@ pub struct Reconstruction {
     pub figures: BTreeMap<String, f64>,
     /// Versions to record (`solver`, `model`, ...).
     pub versions: BTreeMap<String, String>,
+    /// Depth along the camera axis (H x W, zero off the mask), when integrated.
+    pub depth: Option<ndarray::Array2<f32>>,
+    /// The mesh of the depth as binary PLY, when there is depth.
+    pub mesh: Option<Vec<u8>>,
+    /// The lighting model used and the near-field rounds, stored under `quality.lighting`.
+    pub lighting: Option<rig_solve::nearfield::Report>,
 }
 
 /// One frame of a capture, as a [`Sequencer`] reports it.

@@ -1,10 +1,18 @@
-//! `rigd reconstruct DIR`: normals from a DiLiGenT-layout folder.
+//! `rigd reconstruct DIR`: normals and depth from a DiLiGenT-layout folder.
 //!
 //! # Output
-//! `normal.npy` (float32 H x W x 3, x right, y up, z toward the camera, zero outside the mask)
-//! and `normal.png` (RGB = (n + 1) / 2) in `--out` (default: DIR itself). When `--out` is
-//! another folder, `mask.png` is copied there too so that `rigd eval` finds it. When DIR has
-//! `Normal_gt.npy`, the mean angular error is printed.
+//! In `--out` (default: DIR itself):
+//! - `normal.npy` (float32 H x W x 3, x right, y up, z toward the camera, zero outside the
+//!   mask) and `normal.png` (RGB = (n + 1) / 2);
+//! - unless `--no-depth`: `depth.npy` (float32 H x W, depth along the camera axis: mm with
+//!   a rig model, else pixels; zero outside the mask) and `mesh.ply` (binary PLY, vertex
+//!   normals, faces inside the mask only);
+//! - `reconstruction.json`: the lighting used and the near-field rounds (normal change and
+//!   mean depth per round).
+//!
+//! When `--out` is another folder, `mask.png` is copied there too so that `rigd eval` finds
+//! it. When DIR has `Normal_gt.npy` the mean angular error is printed, and with
+//! `depth_gt.npy` the depth's RMS error.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -13,7 +21,8 @@ use anyhow::Context;
 use rig_diligent::folder::{names, read_ground_truth};
 use rig_diligent::{ErrorStats, NormalMap, npy, png};
 
-use crate::solve::{self, CnnOptions, LightSelection, SolverKind};
+use rig_solve::nearfield::{self, Lighting};
+use rig_solve::{self as solve, CnnOptions, LightSelection, Mesh, SolverKind};
 
 /// Arguments of `rigd reconstruct`.
 #[derive(Debug, Clone, clap::Args)]
@@ -44,6 +53,16 @@ pub struct Args {
     /// normals, when there are more lights than that; default: one pass over all.
     #[arg(long)]
     pub subset: Option<usize>,
+    /// Lighting model: auto (near LEDs when DIR has rig_model.json, else distant), distant
+    /// (the light files' directions and intensities) or near (the rig model, per pixel).
+    #[arg(long, default_value_t = Lighting::Auto)]
+    pub lighting: Lighting,
+    /// Rounds of the near-field alternation at most.
+    #[arg(long, default_value_t = 8)]
+    pub max_rounds: usize,
+    /// Normals only: no depth.npy or mesh.ply.
+    #[arg(long)]
+    pub no_depth: bool,
 }
 
 /// What `rigd reconstruct` did.
@@ -61,6 +80,11 @@ pub struct Report {
     pub normal_png: PathBuf,
     /// Error against `Normal_gt.npy` when DIR has one.
     pub error: Option<ErrorStats>,
+    /// The lighting used and the near-field rounds.
+    pub lighting: nearfield::Report,
+    /// RMS depth error against `depth_gt.npy` (millimetres) when DIR has one and depth was
+    /// integrated with a rig model.
+    pub depth_rms: Option<f64>,
 }
 
 /// Runs `rigd reconstruct`.
@@ -73,6 +97,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         r.solve_s,
         r.normal_npy.display()
     );
+    if r.lighting.lighting == "near" {
+        let last = r.lighting.rounds.last();
+        println!(
+            "near lighting: {} rounds{}, last change {:.3} deg, mean depth {:.2} mm",
+            r.lighting.rounds.len(),
+            if r.lighting.converged {
+                ""
+            } else {
+                " (not converged)"
+            },
+            last.map_or(0.0, |l| l.change_deg),
+            last.map_or(0.0, |l| l.mean_depth_mm),
+        );
+    }
     if let Some(e) = r.error {
         println!(
             "against {}: mean {:.2} deg, median {:.2} deg",
@@ -80,6 +118,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             e.mean_deg,
             e.median_deg
         );
+    }
+    if let Some(d) = r.depth_rms {
+        println!("against depth_gt.npy: rms {d:.3} mm");
     }
     Ok(())
 }
@@ -97,17 +138,43 @@ pub fn reconstruct(args: &Args) -> anyhow::Result<Report> {
     options.subset = args.subset;
     let solver = solve::build(args.solver, args.model.as_deref(), &options)?;
     let started = Instant::now();
-    let normals = solver.solve(&stack)?;
+    let near = nearfield::Options {
+        lighting: args.lighting,
+        max_iterations: args.max_rounds,
+        depth: !args.no_depth,
+        ..Default::default()
+    };
+    let rec = nearfield::reconstruct(solver.as_ref(), &stack, &near)?;
     let solve_s = started.elapsed().as_secs_f64();
+    let normals = &rec.normals;
 
     let out = args.out.clone().unwrap_or_else(|| args.dir.clone());
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let (normal_npy, normal_png) = write_outputs(&out, &normals, &stack.mask)?;
+    let (normal_npy, normal_png) = write_outputs(&out, normals, &stack.mask)?;
+    let mut depth_rms = None;
+    if let Some(depth) = &rec.depth {
+        npy::write_map(&out.join("depth.npy"), depth)?;
+        let mesh = Mesh::from_depth(depth, normals, &stack.mask, &rec.camera);
+        let p = out.join("mesh.ply");
+        std::fs::write(&p, mesh.to_ply()).with_context(|| format!("writing {}", p.display()))?;
+        let gt = args.dir.join("depth_gt.npy");
+        if gt.exists() && stack.rig.is_some() {
+            let truth = npy::read_map(&gt)?;
+            depth_rms = Some(rig_diligent::metrics::rms_over_mask(
+                depth,
+                &truth,
+                &stack.mask,
+            ));
+        }
+    }
+    let p = out.join("reconstruction.json");
+    std::fs::write(&p, serde_json::to_vec_pretty(&rec.report)?)
+        .with_context(|| format!("writing {}", p.display()))?;
     if !same_folder(&out, &args.dir) {
         png::write_mask(&out.join(names::MASK), &stack.mask)?;
     }
     let error = read_ground_truth(&args.dir)?
-        .map(|gt| ErrorStats::compare(&normals, &gt, &stack.mask))
+        .map(|gt| ErrorStats::compare(normals, &gt, &stack.mask))
         .transpose()?;
     Ok(Report {
         solver: solver.name().to_string(),
@@ -116,6 +183,8 @@ pub fn reconstruct(args: &Args) -> anyhow::Result<Report> {
         normal_npy,
         normal_png,
         error,
+        lighting: rec.report,
+        depth_rms,
     })
 }
 

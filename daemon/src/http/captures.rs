@@ -48,12 +48,27 @@ impl<'a> CaptureView<'a> {
         if has("mask.png") {
             links.insert("mask", format!("{base}/mask.png"));
         }
+        if has(crate::store::DEPTH_NPY) {
+            links.insert("depth_npy", format!("{base}/depth.npy"));
+        }
+        if has(crate::store::MESH_PLY) {
+            links.insert("mesh_ply", format!("{base}/mesh.ply"));
+        }
+        if has(rig_diligent::rig_model::FILE) {
+            links.insert("rig_model", format!("{base}/rig_model.json"));
+        }
         if meta.stack.is_some() {
             links.insert("frames", format!("{base}/frames/{{k}}.png"));
             links.insert("archive", format!("{base}/archive.tar"));
         }
         if has(crate::store::GROUND_TRUTH_NPY) {
             links.insert("ground_truth", format!("{base}/ground-truth/normal.npy"));
+        }
+        if has(crate::store::GROUND_TRUTH_DEPTH_NPY) {
+            links.insert(
+                "ground_truth_depth",
+                format!("{base}/ground-truth/depth.npy"),
+            );
         }
         CaptureView { meta, links }
     }

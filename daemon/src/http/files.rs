@@ -1,5 +1,6 @@
 //! A capture's files: the normal map (npy as stored, PNG view, float32 EXR made on
-//! request), the frames, the mask, `meta.json`, the ground truth of simulated captures.
+//! request), depth and mesh, the rig model, the frames, the mask, `meta.json`, the ground
+//! truth of simulated captures.
 //! Only files the capture's `meta.json` lists are ever served (see [`crate::store::Store::file`]).
 
 use std::path::PathBuf;
@@ -14,7 +15,10 @@ use tokio_util::io::ReaderStream;
 use super::captures::{capture_id, get_meta};
 use super::error::blocking;
 use super::{AppError, AppState};
-use crate::store::{CaptureId, CaptureMeta, GROUND_TRUTH_NPY, META_FILE, NORMAL_NPY, NORMAL_PNG};
+use crate::store::{
+    CaptureId, CaptureMeta, DEPTH_NPY, GROUND_TRUTH_DEPTH_NPY, GROUND_TRUTH_NPY, MESH_PLY,
+    META_FILE, NORMAL_NPY, NORMAL_PNG,
+};
 
 /// Media type of `.npy` files.
 pub(super) const NPY: &str = "application/x-npy";
@@ -152,6 +156,46 @@ pub(super) async fn ground_truth(
     path: Result<Path<String>, PathRejection>,
 ) -> Result<Response, AppError> {
     serve(st, path, GROUND_TRUTH_NPY, NPY, "ground-truth-normal.npy").await
+}
+
+/// `GET /v1/captures/{id}/ground-truth/depth.npy`: the true depth of a simulated capture.
+pub(super) async fn ground_truth_depth(
+    State(st): State<AppState>,
+    path: Result<Path<String>, PathRejection>,
+) -> Result<Response, AppError> {
+    serve(
+        st,
+        path,
+        GROUND_TRUTH_DEPTH_NPY,
+        NPY,
+        "ground-truth-depth.npy",
+    )
+    .await
+}
+
+/// `GET /v1/captures/{id}/depth.npy`: float32 H x W, depth along the camera axis (mm).
+pub(super) async fn depth_npy(
+    State(st): State<AppState>,
+    path: Result<Path<String>, PathRejection>,
+) -> Result<Response, AppError> {
+    serve(st, path, DEPTH_NPY, NPY, "depth.npy").await
+}
+
+/// `GET /v1/captures/{id}/mesh.ply`: binary PLY, vertex normals, faces inside the mask.
+pub(super) async fn mesh_ply(
+    State(st): State<AppState>,
+    path: Result<Path<String>, PathRejection>,
+) -> Result<Response, AppError> {
+    serve(st, path, MESH_PLY, "application/x-ply", "mesh.ply").await
+}
+
+/// `GET /v1/captures/{id}/rig_model.json`: the near-light and camera model of the capture.
+pub(super) async fn rig_model(
+    State(st): State<AppState>,
+    path: Result<Path<String>, PathRejection>,
+) -> Result<Response, AppError> {
+    let name = rig_diligent::rig_model::FILE;
+    serve(st, path, name, "application/json", name).await
 }
 
 /// `GET /v1/captures/{id}/normal.exr`: the normal map as float32 OpenEXR (R, G, B = x, y, z).

@@ -155,6 +155,21 @@ pub fn document() -> Value {
             "image/x-exr",
         ),
         (
+            "/v1/captures/{id}/depth.npy",
+            "Depth along the camera axis: float32 H x W .npy, millimetres (pixels without a rig model), 0 outside the mask.",
+            "application/x-npy",
+        ),
+        (
+            "/v1/captures/{id}/mesh.ply",
+            "The depth as a triangle mesh: binary little-endian PLY, millimetres, vertex normals, faces inside the mask.",
+            "application/x-ply",
+        ),
+        (
+            "/v1/captures/{id}/rig_model.json",
+            "The capture's rig model (rig-model/1): its lights' positions, axes, profiles and intensities, and the camera.",
+            "application/json",
+        ),
+        (
             "/v1/captures/{id}/mask.png",
             "The object mask, 255 on the object.",
             "image/png",
@@ -167,6 +182,11 @@ pub fn document() -> Value {
         (
             "/v1/captures/{id}/ground-truth/normal.npy",
             "The true normals of a simulated capture (never a result).",
+            "application/x-npy",
+        ),
+        (
+            "/v1/captures/{id}/ground-truth/depth.npy",
+            "The true depth of a simulated capture, millimetres along the camera axis (never a result).",
             "application/x-npy",
         ),
         (

@@ -26,7 +26,7 @@ pub struct Component {
 }
 
 /// The rig as `/v1/rig` shows it.
-#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct RigDescription {
     /// The LED controller.
     pub controller: Component,
@@ -36,6 +36,10 @@ pub struct RigDescription {
     pub model: Component,
     /// Whether this is a simulated rig (captures then have ground truth).
     pub simulated: bool,
+    /// The rig model (one light per LED, by LED number; the camera), when the rig has one:
+    /// each capture stores the part of it that it lit.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rig_model: Option<rig_diligent::RigModel>,
     /// Things the operator should know (fake backends, untrained weights).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub warnings: Vec<String>,
@@ -89,6 +93,7 @@ impl StaticRig {
             camera: part("fake", "a rendered Lambertian sphere"),
             model: part("fake", "capture::fake::FakeReconstructor (least squares)"),
             simulated: true,
+            rig_model: None,
             warnings: Vec::new(),
         })
     }

@@ -69,6 +69,13 @@ fn table(opts: &HttpOptions) -> (Router<AppState>, Vec<Route>) {
         "/v1/captures/{id}/normal.exr",
         get(files::normal_exr),
     );
+    route("GET", "/v1/captures/{id}/depth.npy", get(files::depth_npy));
+    route("GET", "/v1/captures/{id}/mesh.ply", get(files::mesh_ply));
+    route(
+        "GET",
+        "/v1/captures/{id}/rig_model.json",
+        get(files::rig_model),
+    );
     route("GET", "/v1/captures/{id}/mask.png", get(files::mask_png));
     route("GET", "/v1/captures/{id}/meta.json", get(files::meta_json));
     route("GET", "/v1/captures/{id}/frames/{frame}", get(files::frame));
@@ -76,6 +83,11 @@ fn table(opts: &HttpOptions) -> (Router<AppState>, Vec<Route>) {
         "GET",
         "/v1/captures/{id}/ground-truth/normal.npy",
         get(files::ground_truth),
+    );
+    route(
+        "GET",
+        "/v1/captures/{id}/ground-truth/depth.npy",
+        get(files::ground_truth_depth),
     );
     route(
         "GET",

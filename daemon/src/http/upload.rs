@@ -245,6 +245,7 @@ fn decode(p: Parts) -> Result<Stack, AppError> {
         intensities,
         mask,
         dark,
+        rig: None,
     };
     stack.validate().map_err(e)?;
     if stack.mask_pixels() == 0 {
@@ -347,8 +348,13 @@ async fn keep(
         };
         let mut meta = store.create(request, Trigger::Upload)?;
         let written = (|| {
-            store.write_stack(&mut meta, &stack, None)?;
-            store.write_outputs(&mut meta, &r.normals, &stack.mask)?;
+            store.write_stack(&mut meta, &stack, None, None)?;
+            store.write_outputs(
+                &mut meta,
+                &r.normals,
+                &stack.mask,
+                r.depth.as_ref().zip(r.mesh.as_deref()),
+            )?;
             meta.quality = Quality {
                 object_pixels: Some(stack.mask_pixels() as u64),
                 solver: r.figures.clone(),

@@ -19,7 +19,7 @@ use rig_diligent::lightfile;
 
 use super::sim::{self, SimRig};
 use super::solvers::SolverSet;
-use crate::capture::sequencer::{Calibration, RigSequencer, SequencerOptions};
+use crate::capture::sequencer::{Calibration, RigSequencer, SequencerOptions, SimTruth};
 use crate::capture::{BoxFuture, Reconstructor, Sequencer};
 use crate::config::{CameraSpec, Config, LightsSpec, MaskSpec};
 use crate::http::{Component, RigDescription, RigInfo};
@@ -119,6 +119,7 @@ struct LiveRig {
     port: String,
     model: Component,
     simulated: bool,
+    rig_model: Option<rig_diligent::RigModel>,
     warnings: Vec<String>,
 }
 
@@ -167,6 +168,7 @@ impl RigInfo for LiveRig {
             camera,
             model: self.model.clone(),
             simulated: self.simulated,
+            rig_model: self.rig_model.clone(),
             warnings: self.warnings.clone(),
         }
     }
@@ -177,7 +179,7 @@ struct Parts {
     lights: Arc<dyn LightController>,
     camera: Arc<dyn Camera>,
     calibration: Calibration,
-    ground_truth: Option<ndarray::Array3<f32>>,
+    ground_truth: Option<SimTruth>,
     controller_driver: &'static str,
     port: String,
     simulated: bool,
@@ -187,6 +189,7 @@ struct Parts {
 
 fn assemble(parts: Parts, solvers: SolverSet, mut warnings: Vec<String>) -> Backends {
     warnings.extend(solvers.warnings().iter().cloned());
+    let rig_model = parts.calibration.rig.clone();
     let sequencer = RigSequencer::new(
         parts.lights.clone(),
         parts.camera.clone(),
@@ -201,6 +204,7 @@ fn assemble(parts: Parts, solvers: SolverSet, mut warnings: Vec<String>) -> Back
         port: parts.port,
         model: solvers.component(),
         simulated: parts.simulated,
+        rig_model,
         warnings: warnings.clone(),
     };
     let lights = parts.lights;
@@ -268,6 +272,8 @@ async fn simulated(config: &Config, solvers: SolverSet) -> anyhow::Result<Backen
         ));
         calibration.directions = d;
         calibration.intensities = i;
+        // A light calibration replaces the exact lights, the near-light model included.
+        calibration.rig = None;
     }
     calibration.mask = mask_of(
         config.mask.as_ref().unwrap_or(&MaskSpec::Scene),
@@ -279,7 +285,10 @@ async fn simulated(config: &Config, solvers: SolverSet) -> anyhow::Result<Backen
             lights,
             camera,
             calibration,
-            ground_truth: Some(truth.normals),
+            ground_truth: Some(SimTruth {
+                depth: truth.depth_along_axis(),
+                normals: truth.normals,
+            }),
             controller_driver: "sim",
             port,
             simulated: true,
@@ -349,6 +358,7 @@ async fn hardware(
     };
     let leds = lights.info().map_or(0, |i| usize::from(i.leds));
     let (directions, intensities) = load_calibration(cal_path, leds)?;
+    let rig = load_rig_model(cal_path, leds)?;
     let camera = match open_camera(camera).await {
         Ok(c) => c,
         Err(e) => {
@@ -366,6 +376,7 @@ async fn hardware(
                 directions,
                 intensities,
                 mask,
+                rig,
             },
             ground_truth: None,
             controller_driver: driver,
@@ -430,6 +441,24 @@ async fn open_camera(spec: &CameraSpec) -> anyhow::Result<Arc<dyn Camera>> {
 
 /// Unit directions and RGB intensities, one of each per LED.
 pub type LightTable = (Vec<[f32; 3]>, Vec<[f32; 3]>);
+
+/// The rig model of a calibration folder (`rig_model.json` with one light per LED, in LED
+/// order), if it has one beside the light files.
+pub fn load_rig_model(path: &Path, leds: usize) -> anyhow::Result<Option<rig_diligent::RigModel>> {
+    let p = path.join(rig_diligent::rig_model::FILE);
+    if !path.is_dir() || !p.is_file() {
+        return Ok(None);
+    }
+    let m = rig_diligent::RigModel::read(&p)?;
+    if leds > 0 && m.len() != leds {
+        bail!(
+            "{}: {} lights for a controller with {leds} LEDs (one per LED, in LED order)",
+            p.display(),
+            m.len()
+        );
+    }
+    Ok(Some(m))
+}
 
 /// Reads a light calibration for `leds` LEDs (0: as many as the file has): a folder with
 /// `light_directions.txt` and `light_intensities.txt` (equal intensities when that file is
@@ -547,7 +576,7 @@ mod tests {
         let data = tempfile::tempdir().unwrap();
         let mut cfg = Config::defaults(&|_| None);
         cfg.data = data.path().into();
-        cfg.solver = crate::solve::SolverKind::Ls;
+        cfg.solver = rig_solve::SolverKind::Ls;
         cfg.lights = LightsSpec::Serial("/dev/ttyACM0".into());
         let e = backends(&cfg).await.unwrap_err().to_string();
         assert!(e.contains("needs lights = sim"), "{e}");

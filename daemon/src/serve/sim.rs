@@ -12,7 +12,7 @@ use rig_sim::controller::SimController;
 use rig_sim::rig::Rig;
 use rig_sim::scenes::{SceneFile, World};
 
-use crate::capture::sequencer::Calibration;
+use crate::capture::sequencer::{Calibration, SimTruth};
 use crate::hw::camera::sim::SimCam;
 
 /// The scene the simulated rig looks at unless the configuration names another.
@@ -29,8 +29,8 @@ pub struct SimRig {
     pub camera: Arc<SimCam>,
     /// Exact light directions and intensities (at the scene's target point) and the mask.
     pub calibration: Calibration,
-    /// The true normals.
-    pub ground_truth: ndarray::Array3<f32>,
+    /// The true normals and depth.
+    pub ground_truth: SimTruth,
 }
 
 /// The exact calibration of a simulated camera.
@@ -39,6 +39,7 @@ pub fn calibration_of(truth: &GroundTruth) -> Calibration {
         directions: truth.directions.clone(),
         intensities: truth.intensities.clone(),
         mask: Some(truth.mask.clone()),
+        rig: Some(truth.rig_model.clone()),
     }
 }
 
@@ -93,7 +94,10 @@ impl SimRig {
             controller,
             camera,
             calibration: calibration_of(&truth),
-            ground_truth: truth.normals,
+            ground_truth: SimTruth {
+                depth: truth.depth_along_axis(),
+                normals: truth.normals,
+            },
         })
     }
 }

@@ -1,4 +1,4 @@
-//! [`SolverSet`]: the daemon's [`Reconstructor`] over the solvers of [`crate::solve`]: the
+//! [`SolverSet`]: the daemon's [`Reconstructor`] over the solvers of [`rig_solve`]: the
 //! CNN (the shipped model, or the configured one), least squares and robust least squares.
 //!
 //! The configured default comes first in [`Reconstructor::solvers`]; a request may name any
@@ -14,8 +14,9 @@ use rig_diligent::Stack;
 
 use crate::capture::{BoxError, Reconstruction, Reconstructor};
 use crate::http::Component;
-use crate::solve::cnn::card::ModelCard;
-use crate::solve::{Classical, Cnn, CnnOptions, Solver, SolverKind};
+use rig_solve::cnn::card::ModelCard;
+use rig_solve::nearfield;
+use rig_solve::{Classical, Cnn, CnnOptions, Mesh, Solver, SolverKind};
 
 /// The solvers a daemon offers, the default first.
 pub struct SolverSet {
@@ -154,10 +155,14 @@ impl Reconstructor for SolverSet {
                 .ok_or_else(|| format!("unknown solver {name:?}"))?,
         };
         let started = Instant::now();
-        let normals = s.solve(stack)?;
+        let rec = nearfield::reconstruct(s.as_ref(), stack, &nearfield::Options::default())?;
         let mut figures = BTreeMap::new();
         figures.insert("solve_s".into(), started.elapsed().as_secs_f64());
         figures.insert("images".into(), stack.len() as f64);
+        let mesh = rec
+            .depth
+            .as_ref()
+            .map(|d| Mesh::from_depth(d, &rec.normals, &stack.mask, &rec.camera).to_ply());
         let mut versions = BTreeMap::new();
         versions.insert("solver".into(), s.name().to_owned());
         if s.name() == "cnn"
@@ -166,9 +171,12 @@ impl Reconstructor for SolverSet {
             versions.insert("model".into(), format!("{} sha256:{}", m.source, m.sha256));
         }
         Ok(Reconstruction {
-            normals,
+            normals: rec.normals,
             figures,
             versions,
+            depth: rec.depth,
+            mesh,
+            lighting: Some(rec.report),
         })
     }
 }
@@ -211,6 +219,7 @@ mod tests {
             frames,
             mask,
             dark: None,
+            rig: None,
         }
     }
 
@@ -235,7 +244,7 @@ mod tests {
     #[test]
     fn the_cnn_is_the_default_when_a_model_is_built_in() {
         let set = SolverSet::load(SolverKind::Cnn, None).unwrap();
-        if crate::solve::cnn::EMBEDDED.is_some() {
+        if rig_solve::cnn::EMBEDDED.is_some() {
             assert_eq!(set.solvers()[0], "cnn");
             let c = set.component();
             assert!(c.details["onnx_sha256"].len() == 64, "{c:?}");

@@ -207,6 +207,9 @@ pub struct GroundTruthError {
     pub under_10: f64,
     /// Fraction of pixels under 20 degrees.
     pub under_20: f64,
+    /// RMS error of the integrated depth against the true depth, millimetres.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth_rms_mm: Option<f64>,
 }
 
 /// Quality figures: of the stack (known when the frames are in) and of the result.
@@ -227,6 +230,10 @@ pub struct Quality {
     /// Error against the ground truth, where the capture has one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ground_truth: Option<GroundTruthError>,
+    /// The lighting model the solve used, and its near-field rounds (normal change and
+    /// mean depth per round).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lighting: Option<rig_solve::nearfield::Report>,
 }
 
 /// Shape of the stored stack.

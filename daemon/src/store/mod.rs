@@ -9,8 +9,10 @@
 //!     filenames.txt light_directions.txt light_intensities.txt mask.png dark.png 001.png ...
 //!     meta.json               CaptureMeta: request, pose, state, timings, quality, versions,
 //!                             and `files`, the complete files of the capture
+//!     rig_model.json          the near-light and camera model, when the rig has one
 //!     normal.npy normal.png   the result (float32 H x W x 3; an 8-bit view)
-//!     ground-truth/normal.npy simulated captures only
+//!     depth.npy mesh.ply      depth along the camera axis (float32 H x W, mm) and its mesh
+//!     ground-truth/normal.npy simulated captures only (and ground-truth/depth.npy)
 //! ```
 //!
 //! A capture folder appears whole or not at all: it is written under `tmp/`, fsynced and
@@ -73,6 +75,12 @@ pub const NORMAL_PNG: &str = "normal.png";
 /// Ground-truth normals of a simulated capture (a folder of its own so that nobody takes
 /// them for a result).
 pub const GROUND_TRUTH_NPY: &str = "ground-truth/normal.npy";
+/// Ground-truth depth of a simulated capture, float32 H x W, millimetres along the axis.
+pub const GROUND_TRUTH_DEPTH_NPY: &str = "ground-truth/depth.npy";
+/// Depth along the camera axis, float32 H x W (millimetres with a rig model, else pixels).
+pub const DEPTH_NPY: &str = "depth.npy";
+/// The mesh of the depth, binary PLY.
+pub const MESH_PLY: &str = "mesh.ply";
 
 /// The data directory: capture folders and their catalogue.
 pub struct Store {
@@ -193,6 +201,7 @@ impl Store {
         meta: &mut CaptureMeta,
         stack: &Stack,
         ground_truth: Option<&NormalMap>,
+        ground_truth_depth: Option<&Array2<f32>>,
     ) -> Result<()> {
         let target = self.folder_of(&meta.id);
         if target.exists() {
@@ -213,12 +222,19 @@ impl Store {
             if stack.dark.is_some() {
                 files.push(rig_diligent::folder::names::DARK.to_owned());
             }
+            if stack.rig.is_some() {
+                files.push(rig_diligent::rig_model::FILE.to_owned());
+            }
             files.extend(stack.names.iter().cloned());
             if let Some(gt) = ground_truth {
                 let gt_dir = tmp.join("ground-truth");
                 fs::create_dir(&gt_dir).map_err(|e| Error::io(&gt_dir, e))?;
                 rig_diligent::npy::write_normals(&tmp.join(GROUND_TRUTH_NPY), gt)?;
                 files.push(GROUND_TRUTH_NPY.to_owned());
+                if let Some(d) = ground_truth_depth {
+                    rig_diligent::npy::write_map(&tmp.join(GROUND_TRUTH_DEPTH_NPY), d)?;
+                    files.push(GROUND_TRUTH_DEPTH_NPY.to_owned());
+                }
             }
             meta.files = files;
             meta.stack = Some(StackInfo {
@@ -241,13 +257,15 @@ impl Store {
         self.catalog().put(meta)
     }
 
-    /// Adds `normal.npy` and `normal.png` to the capture's folder and to `meta.files`.
-    /// They are part of the capture once [`Store::save`] writes `meta`.
+    /// Adds `normal.npy` and `normal.png` (and `depth.npy`, `mesh.ply` when given) to the
+    /// capture's folder and to `meta.files`. They are part of the capture once
+    /// [`Store::save`] writes `meta`.
     pub fn write_outputs(
         &self,
         meta: &mut CaptureMeta,
         normals: &NormalMap,
         mask: &Array2<bool>,
+        depth: Option<(&Array2<f32>, &[u8])>,
     ) -> Result<()> {
         let dir = self.folder_of(&meta.id);
         if !dir.is_dir() {
@@ -257,12 +275,21 @@ impl Store {
             ));
         }
         let tmp = self.temp_path(&meta.id, "out");
+        let mut names = vec![NORMAL_NPY, NORMAL_PNG];
+        if depth.is_some() {
+            names.extend([DEPTH_NPY, MESH_PLY]);
+        }
         let result = (|| {
             create_private_dir(&tmp)?;
             rig_diligent::npy::write_normals(&tmp.join(NORMAL_NPY), normals)?;
             rig_diligent::png::write_normal_png(&tmp.join(NORMAL_PNG), normals, mask)?;
+            if let Some((d, mesh)) = depth {
+                rig_diligent::npy::write_map(&tmp.join(DEPTH_NPY), d)?;
+                fs::write(tmp.join(MESH_PLY), mesh)
+                    .map_err(|e| Error::io(tmp.join(MESH_PLY), e))?;
+            }
             atomic::sync_tree(&tmp)?;
-            for name in [NORMAL_NPY, NORMAL_PNG] {
+            for name in names.iter() {
                 fs::rename(tmp.join(name), dir.join(name))
                     .map_err(|e| Error::io(dir.join(name), e))?;
             }
@@ -270,7 +297,7 @@ impl Store {
         })();
         let _ = fs::remove_dir_all(&tmp);
         result?;
-        for name in [NORMAL_NPY, NORMAL_PNG] {
+        for name in names {
             if !meta.files.iter().any(|f| f == name) {
                 meta.files.push(name.to_owned());
             }

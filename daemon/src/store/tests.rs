@@ -17,6 +17,7 @@ fn stack() -> Stack {
         intensities: vec![[1.0; 3]; q],
         mask: Array2::from_shape_fn((4, 5), |(y, _)| y > 0),
         dark: Some(Array3::from_elem((4, 5, 3), 0.02)),
+        rig: None,
     }
 }
 
@@ -38,12 +39,12 @@ fn finished(store: &Store, tag: &str) -> CaptureMeta {
     m.state = CaptureState::Captured;
     store.save(&m).unwrap();
     store
-        .write_stack(&mut m, &stack(), Some(&normals()))
+        .write_stack(&mut m, &stack(), Some(&normals()), None)
         .unwrap();
     m.state = CaptureState::Reconstructing;
     store.save(&m).unwrap();
     store
-        .write_outputs(&mut m, &normals(), &stack().mask)
+        .write_outputs(&mut m, &normals(), &stack().mask, None)
         .unwrap();
     m.state = CaptureState::Done;
     store.save(&m).unwrap();
@@ -110,7 +111,7 @@ fn capture_killed_mid_write_is_reported_failed_and_not_served() {
             .create(CaptureRequest::default(), Trigger::Http)
             .unwrap();
         b.state = CaptureState::Captured;
-        store.write_stack(&mut b, &stack(), None).unwrap();
+        store.write_stack(&mut b, &stack(), None, None).unwrap();
         b.state = CaptureState::Reconstructing;
         store.save(&b).unwrap();
         let dir = store.folder(&b.id).unwrap().unwrap();
@@ -120,11 +121,11 @@ fn capture_killed_mid_write_is_reported_failed_and_not_served() {
         let mut c = store
             .create(CaptureRequest::default(), Trigger::Http)
             .unwrap();
-        store.write_stack(&mut c, &stack(), None).unwrap();
+        store.write_stack(&mut c, &stack(), None, None).unwrap();
         c.state = CaptureState::Reconstructing;
         store.save(&c).unwrap();
         store
-            .write_outputs(&mut c, &normals(), &stack().mask)
+            .write_outputs(&mut c, &normals(), &stack().mask, None)
             .unwrap();
         let mut c_done = c.clone();
         c_done.state = CaptureState::Done;
@@ -301,7 +302,7 @@ fn a_failed_stack_write_leaves_nothing() {
     let mut bad = stack();
     bad.lights.pop();
     assert!(matches!(
-        store.write_stack(&mut m, &bad, None),
+        store.write_stack(&mut m, &bad, None, None),
         Err(Error::Stack(_))
     ));
     assert!(store.folder(&m.id).unwrap().is_none());

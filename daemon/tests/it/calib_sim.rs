@@ -8,8 +8,8 @@ use rig_sim::lightset::LightSet;
 use rig_sim::render::{RenderOptions, Sensor};
 use rig_sim::render_cmd::{self, RenderJob, RenderOutput};
 use rig_sim::scenes::SceneFile;
+use rig_solve::{Classical, Solver};
 use rigd::calib::{self, Geometry, IntensityOptions, LightOptions, MaskOptions, Statistic};
-use rigd::solve::{Classical, Solver};
 
 fn render(scene: &str, lights: &str, size: usize, sensor: &str) -> RenderOutput {
     render_cmd::render(&RenderJob {

@@ -7,10 +7,7 @@ use std::process::Command;
 use rig_diligent::{ErrorStats, npy, png};
 
 fn ball_dir() -> PathBuf {
-    PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/data/diligent-ball"
-    ))
+    rig_diligent::testdata::data_dir().join("diligent-ball")
 }
 
 fn rigd(args: &[&str]) -> String {

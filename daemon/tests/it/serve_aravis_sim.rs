@@ -5,10 +5,10 @@
 #![cfg(feature = "aravis")]
 
 use rig_diligent::ErrorStats;
+use rig_solve::SolverKind;
 use rigd::capture::FrameSink;
 use rigd::config::{CameraSpec, Config};
 use rigd::serve::backends;
-use rigd::solve::SolverKind;
 use rigd::store::{CaptureId, CaptureRequest};
 
 /// One capture through the backends `camera` names, solved by least squares: (driver,

@@ -93,6 +93,7 @@ impl SimCam {
             gt.normals = gt.normals.slice(s![y0..y1, x0..x1, ..]).to_owned();
             gt.mask = gt.mask.slice(s![y0..y1, x0..x1]).to_owned();
             gt.depth = gt.depth.slice(s![y0..y1, x0..x1]).to_owned();
+            gt.rig_model = gt.rig_model.crop(y0, x0, y1 - y0, x1 - x0);
         }
         gt
     }

@@ -1,6 +1,6 @@
 //! Inference time and peak memory of the network through tract, for `bench/run.sh`.
 //!
-//! `cargo bench -p rigd --bench infer -- --q 16 --size 128 --threads 2 [--runs 5]
+//! `cargo bench -p rig-solve --bench infer -- --q 16 --size 128 --threads 2 [--runs 5]
 //! [--model PATH] [--solver]` prints one JSON line. Without `--solver` it times the bare
 //! network (one plan for 1 x Q x 3 x S x S, as ONNX Runtime gets it in `bench/ort_bench.py`);
 //! with `--solver` it times the whole CNN solver on a synthetic sphere filling the S x S
@@ -13,7 +13,7 @@ use std::time::Instant;
 use clap::Parser;
 use ndarray::{Array2, Array3, Array4, Array5};
 use rig_diligent::Stack;
-use rigd::solve::{Cnn, CnnOptions, Solver};
+use rig_solve::{Cnn, CnnOptions, Solver};
 
 #[derive(Parser)]
 struct Args {
@@ -120,6 +120,7 @@ fn main() {
             intensities: vec![[1.0; 3]; q],
             mask,
             dark: None,
+            rig: None,
         };
         for i in 0..=args.runs {
             let t = Instant::now();

@@ -13,7 +13,7 @@ use tract_onnx::pb::type_proto::Value as TypeValue;
 use tract_onnx::prelude::*;
 use tract_onnx::tract_core::runtime::RunOptions;
 
-use crate::solve::error::{Result, SolveError};
+use crate::error::{Result, SolveError};
 
 /// The opset the contract fixes.
 pub const OPSET: i64 = 17;

@@ -6,8 +6,8 @@ use std::path::Path;
 use serde::Deserialize;
 use sha2::{Digest, Sha256};
 
-use crate::solve::error::{Result, SolveError};
-use crate::solve::preprocess::{ORDER, PREPROCESS};
+use crate::error::{Result, SolveError};
+use crate::preprocess::{ORDER, PREPROCESS};
 
 /// The graph contract this daemon runs (`model/CONTRACT.md`).
 pub const CONTRACT: &str = "mtpscnn-onnx/1";

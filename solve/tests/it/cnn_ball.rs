@@ -6,14 +6,11 @@ use std::sync::OnceLock;
 
 use ndarray::{Array3, Axis};
 use rig_diligent::{NormalMap, Stack};
-use rigd::solve::preprocess::{Prepared, rms_normalise};
-use rigd::solve::{Cnn, CnnOptions, LightSelection, Solver};
+use rig_solve::preprocess::{Prepared, rms_normalise};
+use rig_solve::{Cnn, CnnOptions, LightSelection, Solver};
 
 fn ball_dir() -> PathBuf {
-    PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/data/diligent-ball"
-    ))
+    rig_diligent::testdata::data_dir().join("diligent-ball")
 }
 
 /// The ball with 16 spread lights (the network's cost grows with the number of images).
@@ -44,7 +41,7 @@ fn max_diff(a: &NormalMap, b: &NormalMap) -> f32 {
 
 /// A quarter of the ball with 16 lights, touching the frame's top and left borders.
 fn quarter() -> Stack {
-    let bbox = rigd::solve::preprocess::mask_bbox(&ball16().mask).unwrap();
+    let bbox = rig_solve::preprocess::mask_bbox(&ball16().mask).unwrap();
     cut(ball16(), (bbox.y0 + bbox.y1) / 2, (bbox.x0 + bbox.x1) / 2)
 }
 
@@ -149,7 +146,7 @@ fn subsets_average_interleaved_passes() {
     assert_eq!(solver.parts(16), 2);
     let averaged = solver.solve(stack).unwrap();
     // By hand: the two interleaved halves of the canonical order, each solved alone.
-    let order = rigd::solve::preprocess::canonical_order(&stack.lights);
+    let order = rig_solve::preprocess::canonical_order(&stack.lights);
     let single = cnn(None);
     let halves: Vec<NormalMap> = (0..2)
         .map(|p| {

@@ -1,22 +1,25 @@
 //! Classical photometric stereo: Woodham's least-squares Lambertian fit and a robust
 //! variant that discards shadowed and specular observations per pixel.
 //!
+//! Observations the sensor clipped (any channel at [`SATURATED`] of full scale) are left
+//! out of both fits: a clipped value says only "at least this bright".
+//!
 //! Both work on the prepared stack (dark frame subtracted, divided by the light
 //! intensities, see [`Prepared`]) and fit, per object pixel, the scaled normal `b = rho n`
 //! of the Lambertian model `I_k = l_k . b`. The fit runs on grey values, MATLAB's
 //! `rgb2gray` weights (0.2989 R + 0.5870 G + 0.1140 B) of the intensity-divided frames, as
-//! DiLiGenT's baseline does (on the ball this gives 4.17 degrees where the plain channel
+//! DiLiGenT's baseline does (on the ball, clipped values included, this gives 4.17 degrees where the plain channel
 //! mean gives 4.29: the weak blue channel is the noisiest after division). Least squares is
 //! linear, so the grey fit is the weighted sum of the per-channel fits `b_c`, and
 //! [`Classical::solve_with_albedo`] adds the RGB albedo `|b_c|` from per-channel fits on the
 //! same observations.
 
-use ndarray::Array3;
+use ndarray::{Array2, Array3};
 use rayon::prelude::*;
-use rig_diligent::{NormalMap, Stack};
+use rig_diligent::{NormalMap, RigModel, Stack};
 
 use super::Solver;
-use super::error::Result;
+use super::error::{Result, SolveError};
 use super::preprocess::Prepared;
 
 /// The normal written where a pixel's observations determine none (all dark): facing the
@@ -24,15 +27,22 @@ use super::preprocess::Prepared;
 const FALLBACK_NORMAL: [f32; 3] = [0.0, 0.0, 1.0];
 
 /// Channel weights of the grey value the normal is fitted on (MATLAB's `rgb2gray`).
-const GREY: [f64; 3] = [0.2989, 0.5870, 0.1140];
+pub(crate) const GREY: [f64; 3] = [0.2989, 0.5870, 0.1140];
 
-/// Which observations the robust fit drops (fractions of each pixel's observations, by rank)
-/// and how often it refits.
+/// Which observations the robust fit drops and how often it refits.
+///
+/// Shadows are found by brightness relative to the pixel's brightest observation, not by
+/// rank: under near LEDs a pixel can be in the shadow of half the lights or of none, and a
+/// fixed darkest fraction either keeps shadows or drops lit observations (the earlier
+/// rank rule made robust fits worse than plain least squares on the rig: lathe 50.6 vs
+/// 28.2 degrees).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RobustOptions {
-    /// The darkest fraction of observations dropped before the first fit (shadows).
-    pub dark_fraction: f32,
-    /// The brightest fraction dropped before the first fit (specular highlights).
+    /// Observations under this fraction of the pixel's brightest are shadows, dropped
+    /// before the first fit.
+    pub shadow_fraction: f32,
+    /// The brightest fraction of the rest dropped before the first fit (specular
+    /// highlights).
     pub bright_fraction: f32,
     /// Refits after the first; each keeps observations lit according to the last fit
     /// (`l . n > 0`) whose residual is within `residual_k` robust deviations.
@@ -44,7 +54,7 @@ pub struct RobustOptions {
 impl Default for RobustOptions {
     fn default() -> Self {
         RobustOptions {
-            dark_fraction: 0.25,
+            shadow_fraction: 0.05,
             bright_fraction: 0.10,
             refits: 2,
             residual_k: 3.0,
@@ -102,26 +112,12 @@ impl Classical {
                     if !p.mask[[y, x]] {
                         continue;
                     }
+                    let (fy, fx) = (p.region.y0 + y, p.region.x0 + x);
                     for (k, o) in obs.iter_mut().enumerate() {
                         *o = [0, 1, 2].map(|c| f64::from(p.images[[k, c, y, x]]));
+                        keep[k] = !saturated(&stack.frames[p.order[k]], fy, fx);
                     }
-                    let grey: Vec<f64> = obs
-                        .iter()
-                        .map(|o| GREY[0] * o[0] + GREY[1] * o[1] + GREY[2] * o[2])
-                        .collect();
-                    keep.iter_mut().for_each(|k| *k = true);
-                    if let Method::Robust(opt) = method {
-                        select_robust(&lights, &grey, &mut keep, &opt);
-                    }
-                    let fallback = FALLBACK_NORMAL.map(f64::from);
-                    let n = fit(&lights, &grey, &keep)
-                        .and_then(normalise)
-                        .unwrap_or(fallback);
-                    for c in 0..3 {
-                        out[c] = n[c] as f32;
-                        let ch: Vec<f64> = obs.iter().map(|o| o[c]).collect();
-                        out[3 + c] = fit(&lights, &ch, &keep).map_or(0.0, |b| norm(b) as f32);
-                    }
+                    *out = fit_pixel(&lights, &obs, &mut keep, method);
                 }
                 row
             })
@@ -130,6 +126,97 @@ impl Classical {
         let albedo = Array3::from_shape_fn((h, w, 3), |(y, x, c)| rows[y][x][3 + c]);
         Ok((p.uncrop(&normals), p.uncrop(&albedo)))
     }
+}
+
+impl Classical {
+    /// Normals and RGB albedo under near lights: each pixel lit from its surface point at
+    /// `depth` through `rig` (per-pixel directions, frames divided by the per-pixel
+    /// irradiance). Observations a light does not reach (behind its emitter) are left out.
+    /// The albedo is in the units of the frames divided by the rig's intensities.
+    pub fn solve_near_with_albedo(
+        &self,
+        stack: &Stack,
+        rig: &RigModel,
+        depth: &Array2<f32>,
+    ) -> Result<(NormalMap, Array3<f32>)> {
+        let mut checked = stack.clone();
+        checked.rig = Some(rig.clone());
+        checked.validate()?;
+        let (h, w) = stack.mask.dim();
+        if depth.dim() != (h, w) {
+            return Err(SolveError::Stack(format!(
+                "depth is {:?}, the frames {h}x{w}",
+                depth.dim()
+            )));
+        }
+        let q = stack.len();
+        let method = self.method;
+        let rows: Vec<Vec<[f32; 6]>> = (0..h)
+            .into_par_iter()
+            .map(|y| {
+                let mut lights = vec![[0.0f64; 3]; q];
+                let mut obs = vec![[0.0f64; 3]; q];
+                let mut keep = vec![true; q];
+                let mut row = vec![[0.0f32; 6]; w];
+                for (x, out) in row.iter_mut().enumerate() {
+                    if !stack.mask[[y, x]] {
+                        continue;
+                    }
+                    let p = rig
+                        .camera
+                        .point(y as f64, x as f64, f64::from(depth[[y, x]]));
+                    for k in 0..q {
+                        let inc = rig.incidence(k, p);
+                        lights[k] = inc.direction;
+                        keep[k] = inc.irradiance.iter().all(|e| *e > 1e-12)
+                            && !saturated(&stack.frames[k], y, x);
+                        for c in 0..3 {
+                            let d = stack.dark.as_ref().map_or(0.0, |d| d[[y, x, c]]);
+                            let v = f64::from((stack.frames[k][[y, x, c]] - d).max(0.0));
+                            obs[k][c] = if keep[k] { v / inc.irradiance[c] } else { 0.0 };
+                        }
+                    }
+                    *out = fit_pixel(&lights, &obs, &mut keep, method);
+                }
+                row
+            })
+            .collect();
+        let normals = Array3::from_shape_fn((h, w, 3), |(y, x, c)| rows[y][x][c]);
+        let albedo = Array3::from_shape_fn((h, w, 3), |(y, x, c)| rows[y][x][3 + c]);
+        Ok((normals, albedo))
+    }
+}
+
+/// Raw frame values at or above this (of full scale) are clipped by the sensor and say
+/// nothing about the shading.
+pub const SATURATED: f32 = 0.999;
+
+/// Whether any channel of pixel (y, x) of `frame` is at full scale.
+pub(crate) fn saturated(frame: &Array3<f32>, y: usize, x: usize) -> bool {
+    (0..3).any(|c| frame[[y, x, c]] >= SATURATED)
+}
+
+/// One pixel's fit: the normal from the grey values, the RGB albedo from per-channel fits on
+/// the same observations. `keep` comes in with the usable observations marked.
+fn fit_pixel(lights: &[[f64; 3]], obs: &[[f64; 3]], keep: &mut [bool], method: Method) -> [f32; 6] {
+    let mut out = [0.0f32; 6];
+    let grey: Vec<f64> = obs
+        .iter()
+        .map(|o| GREY[0] * o[0] + GREY[1] * o[1] + GREY[2] * o[2])
+        .collect();
+    if let Method::Robust(opt) = method {
+        select_robust(lights, &grey, keep, &opt);
+    }
+    let fallback = FALLBACK_NORMAL.map(f64::from);
+    let n = fit(lights, &grey, keep)
+        .and_then(normalise)
+        .unwrap_or(fallback);
+    for c in 0..3 {
+        out[c] = n[c] as f32;
+        let ch: Vec<f64> = obs.iter().map(|o| o[c]).collect();
+        out[3 + c] = fit(lights, &ch, keep).map_or(0.0, |b| norm(b) as f32);
+    }
+    out
 }
 
 impl Solver for Classical {
@@ -142,6 +229,10 @@ impl Solver for Classical {
 
     fn solve(&self, stack: &Stack) -> Result<NormalMap> {
         Ok(self.solve_with_albedo(stack)?.0)
+    }
+
+    fn solve_near(&self, stack: &Stack, rig: &RigModel, depth: &Array2<f32>) -> Result<NormalMap> {
+        Ok(self.solve_near_with_albedo(stack, rig, depth)?.0)
     }
 }
 
@@ -156,7 +247,7 @@ fn normalise(b: [f64; 3]) -> Option<[f64; 3]> {
 
 /// Least-squares `b` with `l_k . b = v_k` over the kept observations, through the 3 x 3
 /// normal equations; `None` when the kept lights do not span three dimensions.
-fn fit(lights: &[[f64; 3]], v: &[f64], keep: &[bool]) -> Option<[f64; 3]> {
+pub(crate) fn fit(lights: &[[f64; 3]], v: &[f64], keep: &[bool]) -> Option<[f64; 3]> {
     let mut a = [[0.0f64; 3]; 3];
     let mut r = [0.0f64; 3];
     for ((l, &val), _) in lights.iter().zip(v).zip(keep).filter(|(_, k)| **k) {
@@ -194,20 +285,28 @@ fn solve3(a: [[f64; 3]; 3], r: [f64; 3]) -> Option<[f64; 3]> {
     Some(x)
 }
 
-/// Marks in `keep` the observations the robust fit uses: first by rank (dropping the darkest
-/// and brightest fractions), then refits that keep what the last fit calls lit and within
-/// the residual bound. A step that would leave fewer than four observations is not taken.
+/// Marks in `keep` (which comes in with the usable observations) the ones the robust fit
+/// uses: first the shadows (under `shadow_fraction` of the brightest) and the brightest
+/// fraction of the rest go, then refits keep what the last fit calls lit and within the
+/// residual bound. A step that would leave fewer than four observations is not taken.
 fn select_robust(lights: &[[f64; 3]], v: &[f64], keep: &mut [bool], opt: &RobustOptions) {
     let q = v.len();
-    let drop_dark = (opt.dark_fraction.clamp(0.0, 1.0) * q as f32).floor() as usize;
-    let drop_bright = (opt.bright_fraction.clamp(0.0, 1.0) * q as f32).floor() as usize;
-    if q < drop_dark + drop_bright + 4 {
+    let usable = keep.to_vec();
+    let brightest = (0..q)
+        .filter(|&k| keep[k])
+        .map(|k| v[k])
+        .fold(0.0, f64::max);
+    let shadow = f64::from(opt.shadow_fraction.clamp(0.0, 1.0)) * brightest;
+    let mut lit: Vec<usize> = (0..q).filter(|&k| keep[k] && v[k] > shadow).collect();
+    if lit.len() < 4 {
         return;
     }
-    let mut rank: Vec<usize> = (0..q).collect();
-    rank.sort_by(|&a, &b| v[a].total_cmp(&v[b]).then(a.cmp(&b)));
-    for &i in rank[..drop_dark].iter().chain(&rank[q - drop_bright..]) {
-        keep[i] = false;
+    lit.sort_by(|&a, &b| v[a].total_cmp(&v[b]).then(a.cmp(&b)));
+    let drop_bright = (opt.bright_fraction.clamp(0.0, 1.0) * lit.len() as f32).floor() as usize;
+    let drop_bright = drop_bright.min(lit.len() - 4);
+    keep.iter_mut().for_each(|k| *k = false);
+    for &i in &lit[..lit.len() - drop_bright] {
+        keep[i] = true;
     }
     let mut trial = vec![false; q];
     for _ in 0..opt.refits {
@@ -226,7 +325,7 @@ fn select_robust(lights: &[[f64; 3]], v: &[f64], keep: &mut [bool], opt: &Robust
         let mad = res[res.len() / 2].max(1e-12 * norm(b));
         let bound = f64::from(opt.residual_k) * mad;
         for k in 0..q {
-            trial[k] = shade[k] > 0.0 && (v[k] - shade[k]).abs() <= bound;
+            trial[k] = usable[k] && shade[k] > 0.0 && (v[k] - shade[k]).abs() <= bound;
         }
         if trial.iter().filter(|t| **t).count() < 4 {
             return;
@@ -295,6 +394,7 @@ mod tests {
             intensities: vec![e; q],
             mask,
             dark: Some(Array3::from_elem((h, w, 3), 0.01)),
+            rig: None,
         };
         (stack, normals)
     }

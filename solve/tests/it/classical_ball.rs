@@ -1,27 +1,8 @@
 //! The classical solvers on the real DiLiGenT ball, against its ground truth.
 
-use std::path::PathBuf;
-use std::sync::OnceLock;
-
-use rig_diligent::folder::read_ground_truth;
-use rig_diligent::{ErrorStats, NormalMap, Stack};
-use rigd::solve::{self, Classical, LightSelection, Solver};
-
-fn ball_dir() -> PathBuf {
-    PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/data/diligent-ball"
-    ))
-}
-
-fn ball() -> &'static (Stack, NormalMap) {
-    static BALL: OnceLock<(Stack, NormalMap)> = OnceLock::new();
-    BALL.get_or_init(|| {
-        let stack = rig_diligent::read_folder(&ball_dir()).unwrap();
-        let gt = read_ground_truth(&ball_dir()).unwrap().unwrap();
-        (stack, gt)
-    })
-}
+use crate::support::ball;
+use rig_diligent::ErrorStats;
+use rig_solve::{self as solve, Classical, LightSelection, Solver};
 
 fn mean_error(solver: &dyn Solver, lights: &LightSelection) -> f64 {
     let (stack, gt) = ball();
@@ -32,10 +13,11 @@ fn mean_error(solver: &dyn Solver, lights: &LightSelection) -> f64 {
 }
 
 #[test]
-fn least_squares_matches_the_published_figure() {
-    // DiLiGenT publishes 4.10 degrees for least squares on the ball with all 96 lights.
+fn least_squares_is_near_the_published_figure() {
+    // DiLiGenT publishes 4.10 degrees for least squares on the ball with all 96 lights,
+    // every observation used; ours leaves out the clipped highlights (4.17 with them).
     let e = mean_error(&Classical::least_squares(), &LightSelection::All);
-    assert!(e > 3.9 && e < LS_96_BOUND, "{e}");
+    assert!(e > 3.5 && e < LS_96_BOUND, "{e}");
 }
 
 #[test]
@@ -55,9 +37,9 @@ fn robust_beats_least_squares_with_96_and_16_lights() {
     }
 }
 
-// Bounds a little above what was measured (4.175, 4.242, 1.988 and 2.065 degrees; see
+// Bounds a little above what was measured (3.78, 4.05, 1.99 and 2.07 degrees; see
 // daemon/README.md), so that a regression fails.
-const LS_96_BOUND: f64 = 4.20;
-const LS_16_BOUND: f64 = 4.27;
+const LS_96_BOUND: f64 = 3.81;
+const LS_16_BOUND: f64 = 4.08;
 const ROBUST_96_BOUND: f64 = 2.02;
 const ROBUST_16_BOUND: f64 = 2.10;

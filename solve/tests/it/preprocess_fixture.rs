@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use ndarray::{Array1, Array2, Array3, Array4, ArrayD, Axis, Ix4};
 use ndarray_npy::ReadNpyExt;
 use rig_diligent::Stack;
-use rigd::solve::preprocess::{Prepared, rms_normalise};
+use rig_solve::preprocess::{Prepared, rms_normalise};
 
 fn fixture<T: ndarray_npy::ReadableElement>(name: &str) -> ArrayD<T> {
     let path = PathBuf::from(concat!(
@@ -41,6 +41,7 @@ fn matches_the_python_fixture() {
         intensities: triples(fixture::<f32>("intensities")),
         mask: mask.mapv(|m| m != 0),
         dark: Some(dark),
+        rig: None,
     };
     let mut p = Prepared::new(&stack, 0, 1).unwrap();
     // The fixture's mask spans the frame, so there is no crop to undo.

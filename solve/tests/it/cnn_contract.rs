@@ -2,8 +2,8 @@
 
 use std::path::{Path, PathBuf};
 
-use rigd::solve::cnn::card::sha256_hex;
-use rigd::solve::{Cnn, CnnOptions, SolveError};
+use rig_solve::cnn::card::sha256_hex;
+use rig_solve::{Cnn, CnnOptions, SolveError};
 
 fn data(name: &str) -> PathBuf {
     PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data")).join(name)

@@ -1,8 +1,10 @@
-//! Surface normals from a photometric-stereo stack: MT-PS-CNN through tract-onnx (the
-//! default), Woodham's least squares and a robust least squares, behind one [`Solver`] trait.
+//! Photometric stereo as a library, with no tokio, HTTP or hardware: surface normals from a
+//! stack through MT-PS-CNN (tract-onnx, the default), Woodham's least squares or a robust
+//! least squares behind one [`Solver`] trait; near-field lighting from the rig model
+//! (per-pixel light directions and fall-off); depth by normal integration; meshes.
 //!
 //! ```no_run
-//! use rigd::solve::{self, LightSelection, SolverKind};
+//! use rig_solve::{self as solve, LightSelection, SolverKind};
 //! let stack = rig_diligent::read_folder("capture".as_ref())?;
 //! let solver = solve::build(SolverKind::Cnn, None, &Default::default())?;
 //! let normals = solve::reconstruct(solver.as_ref(), &stack, &LightSelection::Spread(16))?;
@@ -19,11 +21,18 @@
 //! - [`preprocess`]: canonical order `azimuth-v1`, cropping, `rms-v1`.
 //! - [`classical`]: least squares and robust least squares.
 //! - [`cnn`]: the network: model card, contract check, plan cache, tiling.
+//! - [`nearfield`]: per-pixel lighting from the rig model and the normals-depth alternation
+//!   ([`nearfield::reconstruct`]).
+//! - [`integrate`]: depth from normals (orthographic and pinhole; faer's sparse Cholesky).
+//! - [`mesh`]: triangle meshes from depth, binary PLY.
 
 pub mod classical;
 pub mod cnn;
 pub mod error;
+pub mod integrate;
 pub mod lights;
+pub mod mesh;
+pub mod nearfield;
 pub mod preprocess;
 
 use std::fmt;
@@ -31,12 +40,15 @@ use std::path::Path;
 use std::str::FromStr;
 use std::sync::Arc;
 
-use rig_diligent::{NormalMap, Stack};
+use ndarray::Array2;
+use rig_diligent::{NormalMap, RigModel, Stack};
 
 pub use self::classical::Classical;
 pub use self::cnn::{Cnn, CnnOptions};
 pub use self::error::{Result, SolveError};
 pub use self::lights::LightSelection;
+pub use self::mesh::Mesh;
+pub use self::nearfield::{Lighting, Reconstruction};
 
 /// A photometric-stereo solver. Shared between threads (an HTTP layer holds
 /// `Arc<dyn Solver>`); `solve` takes `&self`.
@@ -47,6 +59,15 @@ pub trait Solver: Send + Sync {
     /// Unit normals of `stack` (H x W x 3, zero outside the mask). Frames may come in any
     /// order; lights must be unit vectors (as [`Stack::validate`] leaves them).
     fn solve(&self, stack: &Stack) -> Result<NormalMap>;
+
+    /// Unit normals of `stack` under the near lights of `rig`, each pixel lit from its
+    /// surface point at `depth` (millimetres along the camera axis, H x W). The default
+    /// divides the frames by the per-pixel irradiance and solves them with the directions
+    /// seen from the object's mean point ([`nearfield::normalised_stack`]); solvers that
+    /// can take per-pixel directions override it.
+    fn solve_near(&self, stack: &Stack, rig: &RigModel, depth: &Array2<f32>) -> Result<NormalMap> {
+        self.solve(&nearfield::normalised_stack(stack, rig, depth))
+    }
 }
 
 /// The solvers `--solver` names.

@@ -2,28 +2,9 @@
 //! fit are in `classical_ball.rs`): bounds a little above the measured figures, and agreement
 //! with the figures ONNX Runtime gave the Python side (the model card's `evaluation`).
 
-use std::path::PathBuf;
-use std::sync::OnceLock;
-
-use rig_diligent::folder::read_ground_truth;
-use rig_diligent::{ErrorStats, NormalMap, Stack};
-use rigd::solve::{self, Cnn, CnnOptions, LightSelection};
-
-fn ball_dir() -> PathBuf {
-    PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/data/diligent-ball"
-    ))
-}
-
-fn ball() -> &'static (Stack, NormalMap) {
-    static BALL: OnceLock<(Stack, NormalMap)> = OnceLock::new();
-    BALL.get_or_init(|| {
-        let stack = rig_diligent::read_folder(&ball_dir()).unwrap();
-        let gt = read_ground_truth(&ball_dir()).unwrap().unwrap();
-        (stack, gt)
-    })
-}
+use crate::support::ball;
+use rig_diligent::ErrorStats;
+use rig_solve::{self as solve, Cnn, CnnOptions, LightSelection};
 
 fn mean_error(options: CnnOptions, lights: LightSelection) -> f64 {
     let (stack, gt) = ball();
@@ -76,7 +57,7 @@ fn the_shipped_network_on_the_ball() {
 
 // Measured 8.888, 11.845 and 7.769 degrees with the cpu-profile weights of 2026-12-14
 // (width 16: 1502 steps, then 4000 more warm-started; model/README.md); least squares gives
-// 4.24 and 4.17 (`classical_ball.rs`).
+// 4.05 and 3.78 (`classical_ball.rs`).
 const CNN_16_BOUND: f64 = 9.2;
 const CNN_96_BOUND: f64 = 12.2;
 const CNN_96_SUBSETS_BOUND: f64 = 8.1;

@@ -38,13 +38,13 @@ const DEFAULT_WIDTH: usize = 128;
 
 /// The model shipped in the binary: `model/weights/mtpscnn.onnx` and its card, when the
 /// checkout had them at build time.
-#[cfg(rigd_embedded_model)]
+#[cfg(rig_solve_embedded_model)]
 pub const EMBEDDED: Option<(&[u8], &[u8])> = Some((
-    include_bytes!(concat!(env!("RIGD_MODEL_DIR"), "/mtpscnn.onnx")),
-    include_bytes!(concat!(env!("RIGD_MODEL_DIR"), "/mtpscnn.json")),
+    include_bytes!(concat!(env!("RIG_SOLVE_MODEL_DIR"), "/mtpscnn.onnx")),
+    include_bytes!(concat!(env!("RIG_SOLVE_MODEL_DIR"), "/mtpscnn.json")),
 ));
 /// The model shipped in the binary: none in this build.
-#[cfg(not(rigd_embedded_model))]
+#[cfg(not(rig_solve_embedded_model))]
 pub const EMBEDDED: Option<(&[u8], &[u8])> = None;
 
 /// How the CNN runs.

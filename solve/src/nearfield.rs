@@ -1,0 +1,477 @@
+//! Near-field photometric stereo: every pixel lit from its own surface point, and depth.
+//!
+//! With a rig model (`rig_model.json`), light k reaches the surface point X of a pixel from
+//! the direction `l_k = normalize(P_k - X)` with the irradiance
+//! `E_k = e_k r0^2 cos(theta)^mu / |P_k - X|^2`; X depends on the depth. [`reconstruct`]
+//! alternates: normals from the lighting of the current depth (at first a plane at the
+//! working distance), depth from the normals ([`crate::integrate`]), the depth's distance
+//! fitted to the images, lighting again, until the normals change by less than a tolerance.
+//! Each round is reported ([`Report`]).
+//!
+//! How a solver uses the per-pixel lighting is [`crate::Solver::solve_near`]'s business:
+//! the classical fits take per-pixel `l_k` and divide by `E_k`; the network gets the frames
+//! divided by `E_k` and, with a `mtpscnn-onnx/1` model, the directions seen from the
+//! object's mean point.
+
+use ndarray::{Array2, Array3};
+use rig_diligent::rig_model::{CameraModel, RigModel};
+use rig_diligent::{NormalMap, Stack};
+use serde::{Deserialize, Serialize};
+
+use crate::Solver;
+use crate::error::{Result, SolveError};
+use crate::integrate::{IntegrateOptions, integrate};
+
+/// Which lighting model a reconstruction uses.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Lighting {
+    /// Near lights when the stack carries a rig model, else distant.
+    #[default]
+    Auto,
+    /// The directions and intensities of the light files, one per frame.
+    Distant,
+    /// The rig model's LEDs, per pixel (an error without a rig model).
+    Near,
+}
+
+impl std::str::FromStr for Lighting {
+    type Err = SolveError;
+
+    fn from_str(s: &str) -> Result<Self> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "auto" => Ok(Lighting::Auto),
+            "distant" => Ok(Lighting::Distant),
+            "near" => Ok(Lighting::Near),
+            _ => Err(SolveError::Lights(format!(
+                "lighting {s:?}: auto, distant or near"
+            ))),
+        }
+    }
+}
+
+impl std::fmt::Display for Lighting {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Lighting::Auto => "auto",
+            Lighting::Distant => "distant",
+            Lighting::Near => "near",
+        })
+    }
+}
+
+/// How [`reconstruct`] runs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Options {
+    /// Which lighting model.
+    pub lighting: Lighting,
+    /// Rounds of the near-field alternation at most.
+    pub max_iterations: usize,
+    /// Stop when the mean normal change of a round is below this, degrees.
+    pub tolerance_deg: f64,
+    /// Fit the depth's distance from the camera to the images each round (the near-field
+    /// model fixes it; off: the mean depth stays at the working distance).
+    pub fit_distance: bool,
+    /// Depth integration.
+    pub integrate: IntegrateOptions,
+    /// Integrate depth at all (off: normals only).
+    pub depth: bool,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            lighting: Lighting::Auto,
+            max_iterations: 8,
+            tolerance_deg: 0.05,
+            fit_distance: true,
+            integrate: IntegrateOptions::default(),
+            depth: true,
+        }
+    }
+}
+
+/// One round of the alternation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Round {
+    /// Mean angle between this round's normals and the last round's, degrees (0 for the
+    /// first round).
+    pub change_deg: f64,
+    /// Mean depth over the mask after the round, millimetres.
+    pub mean_depth_mm: f64,
+    /// Mean relative residual of a Lambertian fit under the round's lighting (the quantity
+    /// the distance fit minimises).
+    pub residual: f64,
+}
+
+/// What the near-field alternation did.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    /// The lighting model used (`distant` or `near`).
+    pub lighting: String,
+    /// The rounds, in order.
+    pub rounds: Vec<Round>,
+    /// Whether the last round's change fell under the tolerance.
+    pub converged: bool,
+    /// How depth is measured (`mm along the camera axis`, or `px` without a rig model).
+    pub depth_units: String,
+}
+
+/// Normals, and depth when it was integrated.
+#[derive(Clone, Debug)]
+pub struct Reconstruction {
+    /// Unit normals, H x W x 3, zero outside the mask.
+    pub normals: NormalMap,
+    /// Depth along the camera axis, H x W, zero outside the mask: millimetres with a rig
+    /// model, else pixels (an orthographic camera of unit pitch at zero).
+    pub depth: Option<Array2<f32>>,
+    /// The camera the depth is seen through (a unit-pitch orthographic one without a rig
+    /// model), for meshes.
+    pub camera: CameraModel,
+    /// What happened.
+    pub report: Report,
+}
+
+/// The camera of a stack: its rig model's, or an orthographic one of unit pitch whose
+/// depth zero is the image plane.
+pub fn camera_of(stack: &Stack) -> CameraModel {
+    match &stack.rig {
+        Some(r) => r.camera.clone(),
+        None => CameraModel::Orthographic {
+            width: stack.width(),
+            height: stack.height(),
+            mm_per_pixel: 1.0,
+            position_mm: [0.0, 0.0, 0.0],
+        },
+    }
+}
+
+/// Solves `stack` with `solver` under the lighting `options` chooses, and integrates depth.
+pub fn reconstruct(
+    solver: &dyn Solver,
+    stack: &Stack,
+    options: &Options,
+) -> Result<Reconstruction> {
+    let near = match (options.lighting, &stack.rig) {
+        (Lighting::Distant, _) | (Lighting::Auto, None) => None,
+        (_, Some(rig)) => Some(rig),
+        (Lighting::Near, None) => {
+            return Err(SolveError::Stack(
+                "near lighting needs a rig model (rig_model.json) with the stack".into(),
+            ));
+        }
+    };
+    let camera = camera_of(stack);
+    let Some(rig) = near else {
+        let normals = solver.solve(stack)?;
+        let depth = if options.depth {
+            let base = if stack.rig.is_some() {
+                stack.rig.as_ref().map_or(0.0, |r| r.working_distance_mm)
+            } else {
+                // Unit-pitch orthographic: depth in pixels, centred on 0 is meaningless for a
+                // pinhole, fine for the plane; offset so depths are positive.
+                stack.height().max(stack.width()) as f64
+            };
+            let reference = stack.mask.mapv(|m| if m { base as f32 } else { 0.0 });
+            Some(integrate(
+                &normals,
+                &stack.mask,
+                &camera,
+                &reference,
+                &options.integrate,
+            )?)
+        } else {
+            None
+        };
+        return Ok(Reconstruction {
+            normals,
+            depth,
+            camera,
+            report: Report {
+                lighting: "distant".into(),
+                rounds: Vec::new(),
+                converged: true,
+                depth_units: if stack.rig.is_some() { "mm" } else { "px" }.into(),
+            },
+        });
+    };
+    let mask = &stack.mask;
+    let mut depth = mask.mapv(|m| {
+        if m {
+            rig.working_distance_mm as f32
+        } else {
+            0.0
+        }
+    });
+    let mut report = Report {
+        lighting: "near".into(),
+        depth_units: "mm".into(),
+        ..Report::default()
+    };
+    let mut last: Option<NormalMap> = None;
+    let mut normals = None;
+    for _ in 0..options.max_iterations.max(1) {
+        let n = solver.solve_near(stack, rig, &depth)?;
+        let change = last
+            .as_ref()
+            .map_or(f64::INFINITY, |l| mean_angle(l, &n, mask));
+        let integrated = integrate(&n, mask, &rig.camera, &depth, &options.integrate)?;
+        depth = if options.fit_distance {
+            fit_distance(stack, rig, &integrated)
+        } else {
+            integrated
+        };
+        report.rounds.push(Round {
+            change_deg: if change.is_finite() { change } else { 0.0 },
+            mean_depth_mm: mean_over(&depth, mask),
+            residual: lambertian_residual(stack, rig, &depth, 1.0),
+        });
+        last = Some(n.clone());
+        normals = Some(n);
+        if change < options.tolerance_deg {
+            report.converged = true;
+            break;
+        }
+    }
+    let normals = normals.expect("at least one round ran");
+    Ok(Reconstruction {
+        normals,
+        depth: options.depth.then_some(depth),
+        camera: rig.camera.clone(),
+        report,
+    })
+}
+
+/// The frames divided by each pixel's irradiance from the rig model at `depth` (dark frame
+/// subtracted), with unit intensities and the directions seen from the object's mean
+/// point: what a solver that takes one direction per frame gets under near lights.
+pub fn normalised_stack(stack: &Stack, rig: &RigModel, depth: &Array2<f32>) -> Stack {
+    let (h, w) = (stack.height(), stack.width());
+    let mut frames = vec![Array3::<f32>::zeros((h, w, 3)); stack.len()];
+    // Scale so values stay in the frames' range (the network renormalises anyway).
+    let centre = mean_point(stack, rig, depth);
+    let e0: Vec<[f64; 3]> = (0..stack.len())
+        .map(|k| rig.incidence(k, centre).irradiance)
+        .collect();
+    for ((y, x), &m) in stack.mask.indexed_iter() {
+        if !m {
+            continue;
+        }
+        let p = rig
+            .camera
+            .point(y as f64, x as f64, f64::from(depth[[y, x]]));
+        for (k, f) in frames.iter_mut().enumerate() {
+            let e = rig.incidence(k, p).irradiance;
+            for c in 0..3 {
+                let d = stack.dark.as_ref().map_or(0.0, |d| d[[y, x, c]]);
+                let v = (stack.frames[k][[y, x, c]] - d).max(0.0);
+                f[[y, x, c]] = if e[c] > 1e-12 {
+                    (f64::from(v) * e0[k][c].max(1e-12) / e[c]) as f32
+                } else {
+                    0.0
+                };
+            }
+        }
+    }
+    Stack {
+        names: stack.names.clone(),
+        frames,
+        lights: rig.directions_at(centre),
+        intensities: e0.iter().map(|e| e.map(|v| v.max(1e-12) as f32)).collect(),
+        mask: stack.mask.clone(),
+        dark: None,
+        rig: None,
+    }
+}
+
+/// The mean surface point of the object at `depth`.
+pub fn mean_point(stack: &Stack, rig: &RigModel, depth: &Array2<f32>) -> [f64; 3] {
+    let (mut s, mut n) = ([0.0f64; 3], 0.0);
+    for ((y, x), &m) in stack.mask.indexed_iter() {
+        if m {
+            let p = rig
+                .camera
+                .point(y as f64, x as f64, f64::from(depth[[y, x]]));
+            for c in 0..3 {
+                s[c] += p[c];
+            }
+            n += 1.0;
+        }
+    }
+    if n == 0.0 {
+        return rig.working_point();
+    }
+    s.map(|v| v / n)
+}
+
+/// `depth` moved along the camera axis (orthographic: shifted; pinhole: scaled) to where a
+/// Lambertian fit of the images under the rig's lights leaves the least residual.
+fn fit_distance(stack: &Stack, rig: &RigModel, depth: &Array2<f32>) -> Array2<f32> {
+    let perspective = matches!(rig.camera, CameraModel::Pinhole { .. });
+    let wd = rig.working_distance_mm;
+    let moved = |t: f64| -> Array2<f32> {
+        if perspective {
+            depth.mapv(|d| (f64::from(d) * t) as f32)
+        } else {
+            let mut out = depth.clone();
+            for (o, &m) in out.iter_mut().zip(&stack.mask) {
+                if m {
+                    *o = (f64::from(*o) + t) as f32;
+                }
+            }
+            out
+        }
+    };
+    let cost = |t: f64| lambertian_residual(stack, rig, &moved(t), 0.25);
+    // Search a third of the working distance either way per round, and never leave
+    // 0.4-1.6 working distances in all (a part that fits no Lambertian model, metal say,
+    // must not walk the depth away round after round): coarse, then golden section.
+    let m = mean_over(depth, &stack.mask).max(1e-6);
+    let (lo, hi, identity) = if perspective {
+        ((0.4 * wd / m).max(0.67), (1.6 * wd / m).min(1.5), 1.0)
+    } else {
+        (
+            (0.4 * wd - m).max(-wd / 3.0),
+            (1.6 * wd - m).min(wd / 3.0),
+            0.0,
+        )
+    };
+    if lo >= hi {
+        return moved(identity);
+    }
+    let steps = 24;
+    let grid: Vec<f64> = (0..=steps)
+        .map(|i| lo + (hi - lo) * i as f64 / steps as f64)
+        .collect();
+    let costs: Vec<f64> = grid.iter().map(|&t| cost(t)).collect();
+    let best = (0..grid.len())
+        .min_by(|&a, &b| costs[a].total_cmp(&costs[b]))
+        .unwrap_or(0);
+    // A part no Lambertian fit explains (bare metal) says nothing about its distance:
+    // leave it where it is rather than follow the noise of a meaningless residual.
+    if costs[best].is_nan() || costs[best] > MAX_DISTANCE_FIT_RESIDUAL {
+        return moved(identity);
+    }
+    let (mut a, mut b) = (grid[best.saturating_sub(1)], grid[(best + 1).min(steps)]);
+    let g = (5f64.sqrt() - 1.0) / 2.0;
+    let (mut c, mut d) = (b - g * (b - a), a + g * (b - a));
+    let (mut fc, mut fd) = (cost(c), cost(d));
+    for _ in 0..20 {
+        if fc < fd {
+            b = d;
+            d = c;
+            fd = fc;
+            c = b - g * (b - a);
+            fc = cost(c);
+        } else {
+            a = c;
+            c = d;
+            fc = fd;
+            d = a + g * (b - a);
+            fd = cost(d);
+        }
+    }
+    moved(0.5 * (a + b))
+}
+
+/// Mean over (a subsample of at most ~3000) object pixels of the relative residual of a
+/// Lambertian least-squares fit to the grey values divided by the irradiance at `depth`.
+/// Each pixel leaves out its clipped values, its shadows (under 5 % of its brightest
+/// value; a median-relative bound would keep the noise of many shadowed frames) and its
+/// brightest tenth (highlights). `stride_scale` below 1 subsamples more sparsely.
+fn lambertian_residual(
+    stack: &Stack,
+    rig: &RigModel,
+    depth: &Array2<f32>,
+    stride_scale: f64,
+) -> f64 {
+    let pixels: Vec<(usize, usize)> = stack
+        .mask
+        .indexed_iter()
+        .filter(|(_, m)| **m)
+        .map(|(p, _)| p)
+        .collect();
+    let target = (3000.0 * stride_scale).max(200.0) as usize;
+    let stride = (pixels.len() / target).max(1);
+    let q = stack.len();
+    let (mut sum, mut n) = (0.0, 0.0);
+    for &(y, x) in pixels.iter().step_by(stride) {
+        let p = rig
+            .camera
+            .point(y as f64, x as f64, f64::from(depth[[y, x]]));
+        let mut obs: Vec<([f64; 3], f64)> = Vec::with_capacity(q);
+        for k in 0..q {
+            let inc = rig.incidence(k, p);
+            let mut v = 0.0;
+            let mut ok = !crate::classical::saturated(&stack.frames[k], y, x);
+            for (c, wgt) in crate::classical::GREY.iter().enumerate() {
+                let d = stack.dark.as_ref().map_or(0.0, |d| d[[y, x, c]]);
+                let i = f64::from((stack.frames[k][[y, x, c]] - d).max(0.0));
+                if inc.irradiance[c] <= 1e-12 {
+                    ok = false;
+                    break;
+                }
+                v += wgt * i / inc.irradiance[c];
+            }
+            if ok {
+                obs.push((inc.direction, v));
+            }
+        }
+        let brightest = obs.iter().map(|o| o.1).fold(0.0, f64::max);
+        obs.retain(|o| o.1 > SHADOW * brightest);
+        obs.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let kept = &obs[..obs.len() - obs.len() / 10];
+        if kept.len() < 4 {
+            continue;
+        }
+        let lights: Vec<[f64; 3]> = kept.iter().map(|o| o.0).collect();
+        let values: Vec<f64> = kept.iter().map(|o| o.1).collect();
+        let keep = vec![true; kept.len()];
+        let Some(b) = crate::classical::fit(&lights, &values, &keep) else {
+            continue;
+        };
+        let (mut r, mut t) = (0.0, 0.0);
+        for (l, v) in lights.iter().zip(&values) {
+            let s = l[0] * b[0] + l[1] * b[1] + l[2] * b[2];
+            r += (v - s).powi(2);
+            t += v * v;
+        }
+        if t > 0.0 {
+            sum += r / t;
+            n += 1.0;
+        }
+    }
+    if n == 0.0 { f64::INFINITY } else { sum / n }
+}
+
+/// The distance fit moves depth only where the best Lambertian residual is below this
+/// (matte and glossy parts reach 3e-5 to 6e-4 on rig-sim's scenes; metal lies far above).
+const MAX_DISTANCE_FIT_RESIDUAL: f64 = 0.01;
+
+/// Observations under this fraction of a pixel's brightest are shadows to the distance fit.
+const SHADOW: f64 = 0.05;
+
+/// Mean angle between two normal maps over the mask, degrees.
+pub fn mean_angle(a: &NormalMap, b: &NormalMap, mask: &Array2<bool>) -> f64 {
+    let (mut s, mut n) = (0.0, 0.0);
+    for ((y, x), &m) in mask.indexed_iter() {
+        if m {
+            let d: f64 = (0..3)
+                .map(|c| f64::from(a[[y, x, c]]) * f64::from(b[[y, x, c]]))
+                .sum();
+            s += d.clamp(-1.0, 1.0).acos().to_degrees();
+            n += 1.0;
+        }
+    }
+    if n == 0.0 { 0.0 } else { s / n }
+}
+
+fn mean_over(a: &Array2<f32>, mask: &Array2<bool>) -> f64 {
+    let (mut s, mut n) = (0.0, 0.0);
+    for (v, &m) in a.iter().zip(mask) {
+        if m {
+            s += f64::from(*v);
+            n += 1.0;
+        }
+    }
+    if n == 0.0 { 0.0 } else { s / n }
+}

@@ -1,0 +1,9 @@
+//! The integration tests of `rig-solve`, one binary (each test file is a module).
+
+mod classical_ball;
+mod cnn_accuracy;
+mod cnn_ball;
+mod cnn_contract;
+mod nearfield_sim;
+mod preprocess_fixture;
+mod support;

@@ -1,0 +1,137 @@
+//! Near-field photometric stereo on rig-sim renders under rig16's near LEDs: least squares
+//! with the rig model against least squares with directions quoted at one point, and the
+//! integrated depth against the renderer's `depth_gt`.
+
+use rig_diligent::{ErrorStats, Stack};
+use rig_sim::lightset::LightSet;
+use rig_sim::render::{RenderOptions, Sensor};
+use rig_sim::render_cmd::{self, RenderJob, RenderOutput};
+use rig_sim::scenes::SceneFile;
+use rig_solve::nearfield::{self, Lighting, Options};
+use rig_solve::{Classical, Solver};
+
+fn render(scene: &str, size: usize) -> RenderOutput {
+    render_cmd::render(&RenderJob {
+        world: SceneFile::load(scene).unwrap().build().unwrap(),
+        lights: LightSet::load("rig16").unwrap(),
+        size,
+        sensor: Sensor::preset("mv12").unwrap(),
+        exposure_s: 0.01,
+        seed: 7,
+        options: RenderOptions::default(),
+    })
+}
+
+fn error(out: &RenderOutput, stack: &Stack, n: &rig_diligent::NormalMap) -> f64 {
+    ErrorStats::compare(n, &out.normals, &stack.mask)
+        .unwrap()
+        .mean_deg
+}
+
+fn lighting(l: Lighting) -> Options {
+    Options {
+        lighting: l,
+        ..Options::default()
+    }
+}
+
+/// Mean angular error with distant and near lighting, the near run's depth RMS error (mm)
+/// and the true depth's extent (mm).
+fn compare(scene: &str, solver: &dyn Solver) -> (f64, f64, f64, f64) {
+    let out = render(scene, 96);
+    let stack = &out.stack;
+    assert!(stack.rig.is_some(), "a rig16 render carries its rig model");
+    let far = nearfield::reconstruct(solver, stack, &lighting(Lighting::Distant)).unwrap();
+    let near = nearfield::reconstruct(solver, stack, &lighting(Lighting::Near)).unwrap();
+    let truth = out.depth_along_axis();
+    let depth = near.depth.as_ref().unwrap();
+    let rms = rig_diligent::metrics::rms_over_mask(depth, &truth, &stack.mask);
+    let vals: Vec<f32> = truth
+        .iter()
+        .zip(&stack.mask)
+        .filter(|(_, m)| **m)
+        .map(|(d, _)| *d)
+        .collect();
+    let extent = f64::from(
+        vals.iter().copied().fold(f32::MIN, f32::max)
+            - vals.iter().copied().fold(f32::MAX, f32::min),
+    );
+    let (ef, en) = (
+        error(&out, stack, &far.normals),
+        error(&out, stack, &near.normals),
+    );
+    eprintln!(
+        "{scene} {}: distant {ef:.2} deg, near {en:.2} deg in {} rounds {:?}, depth rms {rms:.3} mm \
+         of {extent:.2} mm",
+        solver.name(),
+        near.report.rounds.len(),
+        near.report
+            .rounds
+            .iter()
+            .map(|r| (r.change_deg, r.mean_depth_mm))
+            .collect::<Vec<_>>(),
+    );
+    (ef, en, rms, extent)
+}
+
+#[test]
+fn robust_least_squares_on_a_matte_sphere_under_near_leds() {
+    // Measured (96 px, mv12, bench seed): distant 26 deg, near 1.76 deg, depth rms 0.41 mm
+    // of 23 mm.
+    let (far, near, rms, extent) = compare("lambertian-sphere", &Classical::robust());
+    assert!(far > 10.0, "distant lights should cost the fit: {far}");
+    assert!(near < 2.5, "near-field robust least squares: {near} deg");
+    assert!(rms < 0.03 * extent, "depth rms {rms} mm of {extent} mm");
+}
+
+#[test]
+fn the_near_field_model_helps_on_glossy_and_flat_parts() {
+    // Measured (96 px, mv12, bench seed): sphere robust 30.0 -> 7.2; steel-plate ls
+    // 38.7 -> 31.0; relief ls 12.8 -> 5.8.
+    let (far, near, _, _) = compare("sphere", &Classical::robust());
+    assert!(
+        near < 10.0 && near < 0.5 * far,
+        "sphere robust: near {near}, distant {far}"
+    );
+    let (far, near, _, _) = compare("steel-plate", &Classical::least_squares());
+    assert!(near < far, "steel-plate ls: near {near}, distant {far}");
+    let (far, near, _, _) = compare("relief", &Classical::least_squares());
+    assert!(near < 0.7 * far, "relief ls: near {near}, distant {far}");
+}
+
+#[test]
+fn the_alternation_converges_and_reports_its_rounds() {
+    let out = render("lambertian-sphere", 64);
+    let near = nearfield::reconstruct(
+        &Classical::least_squares(),
+        &out.stack,
+        &lighting(Lighting::Near),
+    )
+    .unwrap();
+    let r = &near.report;
+    assert_eq!(r.lighting, "near");
+    assert!(r.converged, "{r:?}");
+    assert!(r.rounds.len() >= 2, "{r:?}");
+    // The changes shrink toward the tolerance.
+    let last = r.rounds.last().unwrap().change_deg;
+    assert!(last < Options::default().tolerance_deg, "{r:?}");
+    assert!(r.rounds[1].change_deg > last, "{r:?}");
+}
+
+#[test]
+fn near_lighting_without_a_rig_model_is_an_error() {
+    let mut out = render("lambertian-sphere", 32);
+    out.stack.rig = None;
+    let e = nearfield::reconstruct(
+        &Classical::least_squares(),
+        &out.stack,
+        &lighting(Lighting::Near),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("rig model"), "{e}");
+    // Auto falls back to the light files.
+    let auto = nearfield::reconstruct(&Classical::least_squares(), &out.stack, &Options::default())
+        .unwrap();
+    assert_eq!(auto.report.lighting, "distant");
+}
