@@ -139,10 +139,10 @@ impl Classical {
         rig: &RigModel,
         depth: &Array2<f32>,
     ) -> Result<(NormalMap, Array3<f32>)> {
-        let mut checked = stack.clone();
-        checked.rig = Some(rig.clone());
-        checked.validate()?;
         let (h, w) = stack.mask.dim();
+        // Check the model against the stack without copying the frames (this runs once per
+        // near-field round).
+        rig.clone().validate(stack.len(), h, w)?;
         if depth.dim() != (h, w) {
             return Err(SolveError::Stack(format!(
                 "depth is {:?}, the frames {h}x{w}",

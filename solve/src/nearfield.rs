@@ -164,13 +164,14 @@ pub fn reconstruct(
     let Some(rig) = near else {
         let normals = solver.solve(stack)?;
         let depth = if options.depth {
-            let base = if stack.rig.is_some() {
-                stack.rig.as_ref().map_or(0.0, |r| r.working_distance_mm)
-            } else {
-                // Unit-pitch orthographic: depth in pixels, centred on 0 is meaningless for a
-                // pinhole, fine for the plane; offset so depths are positive.
-                stack.height().max(stack.width()) as f64
-            };
+            // Without a rig model: a unit-pitch orthographic camera, depths in pixels, offset
+            // by the image size so that they stay positive.
+            let base = stack
+                .rig
+                .as_ref()
+                .map_or(stack.height().max(stack.width()) as f64, |r| {
+                    r.working_distance_mm
+                });
             let reference = stack.mask.mapv(|m| if m { base as f32 } else { 0.0 });
             Some(integrate(
                 &normals,
