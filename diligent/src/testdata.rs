@@ -41,7 +41,10 @@ pub fn find(name: &str) -> Option<PathBuf> {
             panic!("{msg}; {REQUIRE_VAR} is set, so missing data is a failure")
         }
         Err(msg) => {
-            eprintln!("skipped {msg}");
+            // Straight to the process's stderr, past the test harness's capture, so that
+            // `cargo test` lists what it skipped.
+            use std::io::Write as _;
+            let _ = writeln!(std::io::stderr(), "skipped {msg}");
             None
         }
     }

@@ -1,23 +1,20 @@
-//! Reads the real DiLiGenT ball shipped in ../shared and checks the frame convention on it.
-
-use std::path::PathBuf;
+//! Reads the real DiLiGenT ball (`rig_diligent::testdata`) and checks the frame convention
+//! on it.
 
 use rig_diligent::folder::read_ground_truth;
-
-fn ball() -> PathBuf {
-    rig_diligent::testdata::data_dir().join("diligent-ball")
-}
+use rig_diligent::require_data;
 
 #[test]
 fn reads_the_ball_and_its_ground_truth() {
-    let stack = rig_diligent::read_folder(&ball()).unwrap();
+    let ball = require_data!("diligent-ball");
+    let stack = rig_diligent::read_folder(&ball).unwrap();
     assert_eq!(stack.len(), 96);
     assert_eq!((stack.height(), stack.width()), (512, 612));
     assert!(stack.mask_pixels() > 10_000);
     // Intensities are per channel and not all equal.
     assert!(stack.intensities.iter().any(|e| (e[0] - e[2]).abs() > 0.1));
 
-    let gt = read_ground_truth(&ball()).unwrap().expect("Normal_gt.npy");
+    let gt = read_ground_truth(&ball).unwrap().expect("Normal_gt.npy");
     assert_eq!(gt.dim(), (512, 612, 3));
 
     // Ball centre and extent from the mask.

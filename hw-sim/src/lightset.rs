@@ -187,9 +187,7 @@ mod tests {
             Err(LightsError::Unknown(_))
         ));
         // The real DiLiGenT layout loads too.
-        let ball = rig_diligent::testdata::data_dir().join("diligent-ball/light_directions.txt");
-        if ball.exists() {
-            assert_eq!(LightSet::load(ball.to_str().unwrap()).unwrap().len(), 96);
-        }
+        let ball = rig_diligent::require_data!("diligent-ball").join("light_directions.txt");
+        assert_eq!(LightSet::load(ball.to_str().unwrap()).unwrap().len(), 96);
     }
 }

@@ -1,6 +1,5 @@
 import struct
 import zlib
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,9 +8,8 @@ from mtpscnn.diligent import read_folder
 from mtpscnn.evaluate import errors, least_squares, spread_lights
 from mtpscnn.png import PngError, read_png
 
-BALL = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "diligent-ball"
-if not BALL.is_dir():
-    BALL = Path("/work/shared/data/diligent-ball")
+from conftest import require_data
+
 
 
 def _paeth(a, b, c):
@@ -61,12 +59,12 @@ def test_png_reader_refuses_other_files(tmp_path):
         read_png(p)
 
 
-@pytest.mark.skipif(not BALL.is_dir(), reason="DiLiGenT ball not present")
 def test_least_squares_on_the_diligent_ball_16_lights():
-    lights = np.loadtxt(BALL / "light_directions.txt")
+    ball = require_data("diligent-ball")
+    lights = np.loadtxt(ball / "light_directions.txt")
     idx = spread_lights(lights, 16)
     assert len(set(idx.tolist())) == 16
-    f = read_folder(BALL, only=idx)
+    f = read_folder(ball, only=idx)
     assert f.frames.shape == (16, 512, 612, 3) and f.mask.sum() > 10000
     assert 0.0 <= f.frames.min() and f.frames.max() <= 1.0
     e = errors(least_squares(f.frames, f.lights, f.intensities, f.mask), f.normals, f.mask)

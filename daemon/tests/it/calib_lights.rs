@@ -371,7 +371,7 @@ fn command_line_writes_lights_lp_and_report() {
 /// degree, which also pins the frame convention (y up, against the rows).
 #[test]
 fn diligent_ball_highlights_agree_with_its_light_directions() {
-    let dir = &rig_diligent::testdata::data_dir().join("diligent-ball");
+    let dir = &rig_diligent::require_data!("diligent-ball");
     let frames = rig_diligent::folder::read_frames(dir).unwrap();
     let truth = lightfile::read_triples(&dir.join("light_directions.txt")).unwrap();
     let cal = calib::calibrate_lights(&frames, &LightOptions::default()).unwrap();

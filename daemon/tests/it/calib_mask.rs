@@ -176,7 +176,7 @@ fn uniform_frames_have_no_object() {
 
 #[test]
 fn diligent_ball_auto_mask_agrees_with_its_mask() {
-    let dir = &rig_diligent::testdata::data_dir().join("diligent-ball");
+    let dir = &rig_diligent::require_data!("diligent-ball");
     let f = rig_diligent::folder::read_frames(dir).unwrap();
     let m = calib::auto_mask(&f.frames, None, &MaskOptions::default()).unwrap();
     let iou = calib::mask::iou(&m.mask, f.mask.as_ref().unwrap());

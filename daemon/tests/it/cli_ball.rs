@@ -1,14 +1,9 @@
 //! `rigd reconstruct` and `rigd eval` end to end on the real DiLiGenT ball: the built binary
 //! writes its files, and its printed figures agree with the library's.
 
-use std::path::PathBuf;
 use std::process::Command;
 
-use rig_diligent::{ErrorStats, npy, png};
-
-fn ball_dir() -> PathBuf {
-    rig_diligent::testdata::data_dir().join("diligent-ball")
-}
+use rig_diligent::{ErrorStats, npy, png, require_data};
 
 fn rigd(args: &[&str]) -> String {
     let out = Command::new(env!("CARGO_BIN_EXE_rigd"))
@@ -37,7 +32,7 @@ fn field(stdout: &str, key: &str) -> f64 {
 fn reconstruct_then_eval_the_ball() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("pred");
-    let ball = ball_dir();
+    let ball = require_data!("diligent-ball");
     let printed = rigd(&[
         "reconstruct",
         ball.to_str().unwrap(),
@@ -89,7 +84,7 @@ fn reconstruct_then_eval_the_ball() {
 
 #[test]
 fn bad_arguments_fail_with_a_message() {
-    let ball = ball_dir();
+    let ball = require_data!("diligent-ball");
     for (args, needle) in [
         (
             vec!["reconstruct", ball.to_str().unwrap(), "--lights", "97"],

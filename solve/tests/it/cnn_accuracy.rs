@@ -6,8 +6,9 @@ use crate::support::ball;
 use rig_diligent::ErrorStats;
 use rig_solve::{self as solve, Cnn, CnnOptions, LightSelection};
 
+/// Needs the ball: call after [`ball`] returned `Some`.
 fn mean_error(options: CnnOptions, lights: LightSelection) -> f64 {
-    let (stack, gt) = ball();
+    let (stack, gt) = ball().expect("the ball was found");
     let cnn = Cnn::embedded(options).expect("embedded model").unwrap();
     let n = solve::reconstruct(&cnn, stack, &lights).unwrap();
     let e = ErrorStats::compare(&n, gt, &stack.mask).unwrap();
@@ -20,6 +21,9 @@ fn mean_error(options: CnnOptions, lights: LightSelection) -> f64 {
 
 #[test]
 fn the_shipped_network_on_the_ball() {
+    if ball().is_none() {
+        return;
+    }
     let card = Cnn::embedded(CnnOptions::default())
         .unwrap()
         .unwrap()

@@ -1,7 +1,6 @@
 //! The shipped network on the real DiLiGenT ball: canonical order, seamless tiling, plan
 //! reuse.
 
-use std::path::PathBuf;
 use std::sync::OnceLock;
 
 use ndarray::{Array3, Axis};
@@ -9,17 +8,15 @@ use rig_diligent::{NormalMap, Stack};
 use rig_solve::preprocess::{Prepared, rms_normalise};
 use rig_solve::{Cnn, CnnOptions, LightSelection, Solver};
 
-fn ball_dir() -> PathBuf {
-    rig_diligent::testdata::data_dir().join("diligent-ball")
-}
-
-/// The ball with 16 spread lights (the network's cost grows with the number of images).
-fn ball16() -> &'static Stack {
+/// The ball with 16 spread lights (the network's cost grows with the number of images), or
+/// `None` (the test is skipped) when the data is absent.
+fn ball16() -> Option<&'static Stack> {
     static BALL: OnceLock<Stack> = OnceLock::new();
-    BALL.get_or_init(|| {
-        let stack = rig_diligent::read_folder(&ball_dir()).unwrap();
+    let dir = rig_diligent::testdata::find("diligent-ball")?;
+    Some(BALL.get_or_init(|| {
+        let stack = rig_diligent::read_folder(&dir).unwrap();
         LightSelection::Spread(16).apply(&stack).unwrap()
-    })
+    }))
 }
 
 fn cnn(tile: Option<usize>) -> Cnn {
@@ -40,14 +37,18 @@ fn max_diff(a: &NormalMap, b: &NormalMap) -> f32 {
 }
 
 /// A quarter of the ball with 16 lights, touching the frame's top and left borders.
-fn quarter() -> Stack {
-    let bbox = rig_solve::preprocess::mask_bbox(&ball16().mask).unwrap();
-    cut(ball16(), (bbox.y0 + bbox.y1) / 2, (bbox.x0 + bbox.x1) / 2)
+/// The ball's upper-left quarter, or `None` when the ball is absent.
+fn quarter() -> Option<Stack> {
+    let ball = ball16()?;
+    let bbox = rig_solve::preprocess::mask_bbox(&ball.mask).unwrap();
+    Some(cut(ball, (bbox.y0 + bbox.y1) / 2, (bbox.x0 + bbox.x1) / 2))
 }
 
 #[test]
 fn the_solver_applies_the_canonical_order() {
-    let stack = &quarter();
+    let Some(stack) = &quarter() else {
+        return;
+    };
     let solver = cnn(None);
     let sorted = solver.solve(stack).unwrap();
     // The same frames shuffled: the solver sorts them back and gets the same normals.
@@ -108,7 +109,9 @@ fn cut(stack: &Stack, y0: usize, x0: usize) -> Stack {
 
 #[test]
 fn tiles_join_without_seams() {
-    let stack = &quarter();
+    let Some(stack) = &quarter() else {
+        return;
+    };
     let whole = cnn(Some(4096)).solve(stack).unwrap();
     let tiled_solver = cnn(Some(24));
     let (tiled, stats) = tiled_solver.solve_with_stats(stack).unwrap();
@@ -137,7 +140,9 @@ fn tiles_join_without_seams() {
 
 #[test]
 fn subsets_average_interleaved_passes() {
-    let stack = &quarter();
+    let Some(stack) = &quarter() else {
+        return;
+    };
     let options = CnnOptions {
         subset: Some(8),
         ..CnnOptions::default()
