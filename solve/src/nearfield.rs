@@ -10,8 +10,9 @@
 //!
 //! How a solver uses the per-pixel lighting is [`crate::Solver::solve_near`]'s business:
 //! the classical fits take per-pixel `l_k` and divide by `E_k`; the network gets the frames
-//! divided by `E_k` and, with a `mtpscnn-onnx/1` model, the directions seen from the
-//! object's mean point.
+//! divided by `E_k` and, with a `mtpscnn-onnx/2` model, every pixel's own `l_k` as its
+//! lighting map ([`light_maps`]); a `mtpscnn-onnx/1` model takes one direction per frame,
+//! the one seen from the object's mean point.
 
 use ndarray::{Array2, Array3};
 use rig_diligent::rig_model::{CameraModel, RigModel};
@@ -282,6 +283,28 @@ pub fn normalised_stack(stack: &Stack, rig: &RigModel, depth: &Array2<f32>) -> S
         dark: None,
         rig: None,
     }
+}
+
+/// Each frame's unit direction toward its LED at every pixel of `mask` (zero elsewhere),
+/// H x W x 3 per frame: the per-pixel lighting maps of a `mtpscnn-onnx/2` network.
+pub fn light_maps(mask: &Array2<bool>, rig: &RigModel, depth: &Array2<f32>) -> Vec<Array3<f32>> {
+    let (h, w) = mask.dim();
+    let mut maps = vec![Array3::<f32>::zeros((h, w, 3)); rig.len()];
+    for ((y, x), &m) in mask.indexed_iter() {
+        if !m {
+            continue;
+        }
+        let p = rig
+            .camera
+            .point(y as f64, x as f64, f64::from(depth[[y, x]]));
+        for (k, map) in maps.iter_mut().enumerate() {
+            let l = rig.incidence(k, p).direction;
+            for c in 0..3 {
+                map[[y, x, c]] = l[c] as f32;
+            }
+        }
+    }
+    maps
 }
 
 /// The mean surface point of the object at `depth`.

@@ -9,8 +9,53 @@ use sha2::{Digest, Sha256};
 use crate::error::{Result, SolveError};
 use crate::preprocess::{ORDER, PREPROCESS};
 
-/// The graph contract this daemon runs (`model/CONTRACT.md`).
-pub const CONTRACT: &str = "mtpscnn-onnx/1";
+/// The graph contracts this daemon runs (`model/CONTRACT.md`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Contract {
+    /// `mtpscnn-onnx/1`: one light direction per frame (`lights` `[B, Q, 3]`), zero padding
+    /// along the frame axis.
+    V1,
+    /// `mtpscnn-onnx/2`: a light direction per pixel (`lights` `[B, Q, 3, H, W]`), circular
+    /// padding along the frame axis.
+    V2,
+}
+
+impl Contract {
+    /// Every contract this daemon runs, oldest first.
+    pub const ALL: [Contract; 2] = [Contract::V1, Contract::V2];
+
+    /// The name cards use.
+    pub fn name(self) -> &'static str {
+        match self {
+            Contract::V1 => "mtpscnn-onnx/1",
+            Contract::V2 => "mtpscnn-onnx/2",
+        }
+    }
+
+    /// The contract a card names, if this daemon runs it.
+    pub fn parse(name: &str) -> Option<Contract> {
+        Contract::ALL.into_iter().find(|c| c.name() == name)
+    }
+
+    /// Whether `lights` is a per-pixel map (v2) rather than one direction per frame.
+    pub fn per_pixel_lights(self) -> bool {
+        self == Contract::V2
+    }
+
+    /// What the card's `config` says about padding and lights under this contract.
+    fn config(self) -> (&'static str, &'static str) {
+        match self {
+            Contract::V1 => ("zeros", "frame"),
+            Contract::V2 => ("circular", "pixel"),
+        }
+    }
+}
+
+impl std::fmt::Display for Contract {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
 
 /// The network's configuration as the card gives it.
 #[derive(Clone, Debug, Default, Deserialize, PartialEq)]
@@ -36,12 +81,19 @@ pub struct Config {
     /// Stage order (`T-IRFE-IAFE`, ...).
     #[serde(default)]
     pub stage_order: Option<String>,
+    /// Padding of the inter-frame convolutions along the frame axis (`circular` under v2;
+    /// absent on v1 cards).
+    #[serde(default)]
+    pub padding: Option<String>,
+    /// What `lights` holds (`pixel` under v2; absent on v1 cards).
+    #[serde(default)]
+    pub lights: Option<String>,
 }
 
 /// A model card. Fields the daemon does not use stay as JSON for display.
 #[derive(Clone, Debug, Deserialize)]
 pub struct ModelCard {
-    /// Graph contract, `mtpscnn-onnx/1`.
+    /// Graph contract, `mtpscnn-onnx/1` or `/2` ([`ModelCard::version`]).
     pub contract: String,
     /// Preprocessing, `rms-v1`.
     pub preprocess: String,
@@ -80,16 +132,38 @@ impl ModelCard {
         })
     }
 
-    /// Checks the card against this daemon and the ONNX bytes it describes: known contract,
-    /// preprocessing and order, a receptive radius no smaller than the configuration implies,
-    /// and the file hash.
+    /// The card's contract, when this daemon runs it.
+    pub fn version(&self) -> Option<Contract> {
+        Contract::parse(&self.contract)
+    }
+
+    /// Checks the card against this daemon and the ONNX bytes it describes: known contract
+    /// (and a `config` that agrees with it), preprocessing and order, a receptive radius no
+    /// smaller than the configuration implies, and the file hash.
     pub fn check(&self, onnx: &[u8], onnx_path: &Path) -> Result<()> {
         let refuse = |message: String| SolveError::Contract {
             path: onnx_path.to_path_buf(),
             message,
         };
+        let Some(version) = self.version() else {
+            let known: Vec<&str> = Contract::ALL.iter().map(|c| c.name()).collect();
+            return Err(refuse(format!(
+                "the card's contract is {:?}; this daemon implements {known:?}",
+                self.contract
+            )));
+        };
+        let (padding, lights) = version.config();
         for (what, got, want) in [
-            ("contract", &self.contract, CONTRACT),
+            ("padding", &self.config.padding, padding),
+            ("lights", &self.config.lights, lights),
+        ] {
+            if got.as_deref().is_some_and(|g| g != want) {
+                return Err(refuse(format!(
+                    "the card's config has {what} {got:?}, but {version} means {want:?}"
+                )));
+            }
+        }
+        for (what, got, want) in [
             ("preprocess", &self.preprocess, PREPROCESS),
             ("order", &self.order, ORDER),
         ] {
@@ -195,6 +269,33 @@ mod tests {
 
         let e = ModelCard::parse(b"{\"contract\": 1}", Path::new("m.json")).unwrap_err();
         assert!(e.to_string().contains("m.json"), "{e}");
+
+        let mut c4 = c.clone();
+        c4.contract = "mtpscnn-onnx/3".into();
+        let e = c4.check(b"onnx", Path::new("m.onnx")).unwrap_err();
+        assert!(e.to_string().contains("mtpscnn-onnx/3"), "{e}");
+    }
+
+    #[test]
+    fn both_contracts_load_and_the_config_must_agree() {
+        let c = ModelCard::parse(&card(""), Path::new("m.json")).unwrap();
+        assert_eq!(c.version(), Some(Contract::V1));
+        let mut v2 = c.clone();
+        v2.contract = "mtpscnn-onnx/2".into();
+        v2.config.padding = Some("circular".into());
+        v2.config.lights = Some("pixel".into());
+        v2.check(b"onnx", Path::new("m.onnx")).unwrap();
+        assert_eq!(v2.version(), Some(Contract::V2));
+        assert!(Contract::V2.per_pixel_lights() && !Contract::V1.per_pixel_lights());
+        // A v1 card that claims per-pixel lights, and a v2 card with zero padding.
+        let mut bad = c.clone();
+        bad.config.lights = Some("pixel".into());
+        let e = bad.check(b"onnx", Path::new("m.onnx")).unwrap_err();
+        assert!(e.to_string().contains("lights"), "{e}");
+        let mut bad = v2.clone();
+        bad.config.padding = Some("zeros".into());
+        let e = bad.check(b"onnx", Path::new("m.onnx")).unwrap_err();
+        assert!(e.to_string().contains("padding"), "{e}");
     }
 
     #[test]

@@ -11,16 +11,17 @@ pub mod card;
 pub mod network;
 pub mod tiles;
 
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 
-use ndarray::{Array2, Array3, Array4, Axis, s};
-use rig_diligent::{NormalMap, Stack};
+use ndarray::{Array2, Array3, Array4, Array5, ArrayD, Axis, s};
+use rig_diligent::{NormalMap, RigModel, Stack};
 
-use self::card::ModelCard;
+use self::card::{Contract, ModelCard};
 use self::network::Network;
-use super::Solver;
 use super::error::{Result, SolveError};
 use super::preprocess::{Prepared, Rect, rms_normalise};
+use super::{Solver, nearfield};
 
 /// Region sizes are rounded up to a multiple of this (where the frame allows) so that
 /// captures of similar objects share plans.
@@ -114,7 +115,8 @@ impl Cnn {
     pub fn from_bytes(onnx: &[u8], card: &[u8], label: &Path, options: CnnOptions) -> Result<Cnn> {
         let card = ModelCard::parse(card, &label.with_extension("json"))?;
         card.check(onnx, label)?;
-        let network = Network::load(onnx, label, options.threads)?;
+        let version = card.version().expect("checked");
+        let network = Network::load(onnx, label, options.threads, version)?;
         Ok(Cnn {
             card,
             network,
@@ -167,15 +169,72 @@ impl Cnn {
         }
     }
 
+    /// The graph contract of the model.
+    pub fn contract(&self) -> Contract {
+        self.network.contract()
+    }
+
     /// Solves like [`Solver::solve`] and says how the pass went.
     pub fn solve_with_stats(&self, stack: &Stack) -> Result<(NormalMap, PassStats)> {
+        self.solve_prepared(stack, None)
+    }
+
+    /// Solves with a light direction per pixel, as near LEDs give: `directions[k]` is
+    /// H x W x 3, frame `k`'s unit direction toward its light at each pixel (only the mask's
+    /// pixels are read); the frames must already be divided by the per-pixel irradiance
+    /// ([`nearfield::normalised_stack`]). The canonical order is that of `stack.lights`
+    /// (the nominal directions). Needs a `mtpscnn-onnx/2` model.
+    pub fn solve_with_directions(
+        &self,
+        stack: &Stack,
+        directions: &[Array3<f32>],
+    ) -> Result<(NormalMap, PassStats)> {
+        if !self.contract().per_pixel_lights() {
+            return Err(SolveError::Contract {
+                path: self.source.clone(),
+                message: format!(
+                    "the model is {}: it takes one light direction per frame, not per pixel",
+                    self.contract()
+                ),
+            });
+        }
+        let (h, w) = (stack.height(), stack.width());
+        if directions.len() != stack.len() || directions.iter().any(|d| d.dim() != (h, w, 3)) {
+            return Err(SolveError::Stack(format!(
+                "{} per-pixel light maps for {} frames of {h} x {w}: one H x W x 3 map per \
+                 frame is needed",
+                directions.len(),
+                stack.len()
+            )));
+        }
+        self.solve_prepared(stack, Some(directions))
+    }
+
+    /// Crops, orders, normalises and runs (in subsets when asked), with per-frame or
+    /// per-pixel light directions.
+    fn solve_prepared(
+        &self,
+        stack: &Stack,
+        directions: Option<&[Array3<f32>]>,
+    ) -> Result<(NormalMap, PassStats)> {
         let mut p = Prepared::new(stack, self.card.receptive_radius, SIZE_QUANTUM)?;
         let q = p.len();
         let parts = self.parts(q);
+        // The per-pixel maps over the region, in prepared order: Q x 3 x h x w.
+        let maps = directions.map(|d| {
+            let r = p.region;
+            Array4::from_shape_fn((q, 3, r.height(), r.width()), |(j, c, y, x)| {
+                d[p.order[j]][[r.y0 + y, r.x0 + x, c]]
+            })
+        });
         if parts == 1 {
             let mut images = std::mem::replace(&mut p.images, Array4::zeros((0, 0, 0, 0)));
             rms_normalise(&mut images);
-            let (crop, stats) = self.pass(images, &p.lights, &p.mask, p.region)?;
+            let lights = match maps {
+                Some(m) => PassLights::Pixels(m),
+                None => PassLights::Frames(p.lights.clone()),
+            };
+            let (crop, stats) = self.pass(images, &lights, &p.mask, p.region)?;
             return Ok((p.uncrop(&crop), stats));
         }
         // Interleaved subsets of the canonical order (frames j, j + parts, ...), each
@@ -186,7 +245,10 @@ impl Cnn {
             let idx: Vec<usize> = (part..q).step_by(parts).collect();
             let mut images = p.images.select(Axis(0), &idx);
             rms_normalise(&mut images);
-            let lights: Vec<[f32; 3]> = idx.iter().map(|&i| p.lights[i]).collect();
+            let lights = match &maps {
+                Some(m) => PassLights::Pixels(m.select(Axis(0), &idx)),
+                None => PassLights::Frames(idx.iter().map(|&i| p.lights[i]).collect()),
+            };
             let (n, s) = self.pass(images, &lights, &p.mask, p.region)?;
             sum += &n;
             stats = Some(s);
@@ -204,13 +266,12 @@ impl Cnn {
     fn pass(
         &self,
         images: Array4<f32>,
-        lights: &[[f32; 3]],
+        lights: &PassLights,
         mask: &Array2<bool>,
         region: Rect,
     ) -> Result<(Array3<f32>, PassStats)> {
         let (q, _, h, w) = images.dim();
         let halo = self.card.receptive_radius;
-        let lights = Array3::from_shape_fn((1, q, 3), |(_, k, c)| lights[k][c]);
         let mut normals = Array3::<f32>::zeros((h, w, 3));
         let tile = self.tile_size(q);
         let window = (
@@ -235,7 +296,8 @@ impl Cnn {
                 .mapv(|m| if m { 1.0f32 } else { 0.0 })
                 .insert_axis(Axis(0))
                 .insert_axis(Axis(0));
-            let out: Array4<f32> = self.network.run(window, lights.clone(), window_mask)?;
+            let tile_lights = self.tile_lights(lights, q, t.rows.clone(), t.cols.clone());
+            let out: Array4<f32> = self.network.run(window, tile_lights, window_mask)?;
             for y in t.own_rows.clone() {
                 for x in t.own_cols.clone() {
                     for c in 0..3 {
@@ -253,6 +315,40 @@ impl Cnn {
         };
         Ok((normals, stats))
     }
+
+    /// The `lights` input for one tile in the model's contract: per frame (v1), or per pixel
+    /// (v2), constant when the directions are per frame.
+    fn tile_lights(
+        &self,
+        lights: &PassLights,
+        q: usize,
+        rows: Range<usize>,
+        cols: Range<usize>,
+    ) -> ArrayD<f32> {
+        let (th, tw) = (rows.len(), cols.len());
+        match (lights, self.contract().per_pixel_lights()) {
+            (PassLights::Frames(l), false) => {
+                Array3::from_shape_fn((1, q, 3), |(_, k, c)| l[k][c]).into_dyn()
+            }
+            (PassLights::Frames(l), true) => {
+                Array5::from_shape_fn((1, q, 3, th, tw), |(_, k, c, _, _)| l[k][c]).into_dyn()
+            }
+            (PassLights::Pixels(m), _) => m
+                .slice(s![.., .., rows, cols])
+                .insert_axis(Axis(0))
+                .as_standard_layout()
+                .into_owned()
+                .into_dyn(),
+        }
+    }
+}
+
+/// The light directions of one pass, in prepared (canonical) order.
+enum PassLights {
+    /// One unit direction per frame.
+    Frames(Vec<[f32; 3]>),
+    /// A unit direction per pixel of the region, Q x 3 x h x w (contract v2 only).
+    Pixels(Array4<f32>),
 }
 
 impl Solver for Cnn {
@@ -262,5 +358,16 @@ impl Solver for Cnn {
 
     fn solve(&self, stack: &Stack) -> Result<NormalMap> {
         Ok(self.solve_with_stats(stack)?.0)
+    }
+
+    /// A v2 model sees each pixel's own direction toward every LED; a v1 model the
+    /// directions from the object's mean point (the trait's default).
+    fn solve_near(&self, stack: &Stack, rig: &RigModel, depth: &Array2<f32>) -> Result<NormalMap> {
+        let normalised = nearfield::normalised_stack(stack, rig, depth);
+        if !self.contract().per_pixel_lights() {
+            return self.solve(&normalised);
+        }
+        let directions = nearfield::light_maps(&normalised.mask, rig, depth);
+        Ok(self.solve_with_directions(&normalised, &directions)?.0)
     }
 }

@@ -5,7 +5,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
-use ndarray::{Array3, Array4, Array5};
+use ndarray::{Array4, Array5, ArrayD};
 use tract_linalg::multithread::Executor;
 use tract_onnx::pb;
 use tract_onnx::pb::tensor_shape_proto::dimension::Value as Dim;
@@ -13,6 +13,7 @@ use tract_onnx::pb::type_proto::Value as TypeValue;
 use tract_onnx::prelude::*;
 use tract_onnx::tract_core::runtime::RunOptions;
 
+use super::card::Contract;
 use crate::error::{Result, SolveError};
 
 /// The opset the contract fixes.
@@ -25,12 +26,16 @@ const MAX_PLANS: usize = 16;
 /// A value of the contract: name, rank, fixed dimensions (axis, size).
 type ValueSpec = (&'static str, usize, &'static [(usize, i64)]);
 
-/// Inputs of the contract in their table order.
-const INPUTS: [ValueSpec; 3] = [
-    ("images", 5, &[(2, 3)]),
-    ("lights", 3, &[(2, 3)]),
-    ("mask", 4, &[(1, 1)]),
-];
+/// Inputs of `contract` in their table order: `lights` is `[B, Q, 3]` under v1 and
+/// `[B, Q, 3, H, W]` under v2.
+fn inputs(contract: Contract) -> [ValueSpec; 3] {
+    let lights_rank = if contract.per_pixel_lights() { 5 } else { 3 };
+    [
+        ("images", 5, &[(2, 3)]),
+        ("lights", lights_rank, &[(2, 3)]),
+        ("mask", 4, &[(1, 1)]),
+    ]
+}
 /// The output of the contract.
 const OUTPUT: ValueSpec = ("normals", 4, &[(1, 3)]);
 
@@ -40,6 +45,7 @@ type Plan = Arc<TypedRunnableModel>;
 /// has its own state.
 pub struct Network {
     path: PathBuf,
+    contract: Contract,
     model: InferenceModel,
     /// Position of `images`, `lights` and `mask` among the model's inputs.
     slots: [usize; 3],
@@ -58,14 +64,14 @@ impl std::fmt::Debug for Network {
 }
 
 impl Network {
-    /// Parses `onnx` (named `path` in errors), checks it against the contract and prepares a
-    /// `threads`-thread executor for its matrix products.
-    pub fn load(onnx: &[u8], path: &Path, threads: usize) -> Result<Network> {
+    /// Parses `onnx` (named `path` in errors), checks it against `version` of the contract
+    /// and prepares a `threads`-thread executor for its matrix products.
+    pub fn load(onnx: &[u8], path: &Path, threads: usize, version: Contract) -> Result<Network> {
         let framework = tract_onnx::onnx();
         let proto = framework
             .proto_model_for_read(&mut &onnx[..])
             .map_err(|e| contract(path, format!("not an ONNX model: {e:#}")))?;
-        check_graph(&proto, path)?;
+        check_graph(&proto, path, version)?;
         let model = framework
             .model_for_proto_model(&proto)
             .map_err(|e| SolveError::tract(&format!("loading {}", path.display()), e))?;
@@ -77,7 +83,7 @@ impl Network {
             .enumerate()
         {
             let name = &model.node(outlet.node).name;
-            if let Some(j) = INPUTS.iter().position(|(n, _, _)| n == name) {
+            if let Some(j) = inputs(version).iter().position(|(n, _, _)| n == name) {
                 slots[j] = i;
             }
         }
@@ -90,12 +96,27 @@ impl Network {
         let threads = threads.max(1);
         Ok(Network {
             path: path.to_path_buf(),
+            contract: version,
             model,
             slots,
             plans: Mutex::new(HashMap::new()),
             executor: Executor::multithread(threads),
             threads,
         })
+    }
+
+    /// The contract the graph was checked against.
+    pub fn contract(&self) -> Contract {
+        self.contract
+    }
+
+    /// The shape of `lights` for `q` images of `h` x `w` (B = 1).
+    pub fn lights_shape(&self, q: usize, h: usize, w: usize) -> Vec<usize> {
+        if self.contract.per_pixel_lights() {
+            vec![1, q, 3, h, w]
+        } else {
+            vec![1, q, 3]
+        }
     }
 
     /// Threads used for the matrix products.
@@ -119,7 +140,11 @@ impl Network {
             return Ok(p.clone());
         }
         let started = std::time::Instant::now();
-        let shapes: [Vec<usize>; 3] = [vec![1, q, 3, h, w], vec![1, q, 3], vec![1, 1, h, w]];
+        let shapes: [Vec<usize>; 3] = [
+            vec![1, q, 3, h, w],
+            self.lights_shape(q, h, w),
+            vec![1, 1, h, w],
+        ];
         let mut model = self.model.clone();
         for (slot, shape) in self.slots.iter().zip(shapes) {
             model = model
@@ -149,15 +174,27 @@ impl Network {
         Ok(plan)
     }
 
-    /// Runs the network: `images` 1 x Q x 3 x H x W, `lights` 1 x Q x 3, `mask`
-    /// 1 x 1 x H x W; returns normals 1 x 3 x H x W.
+    /// Runs the network: `images` 1 x Q x 3 x H x W, `lights` of
+    /// [`lights_shape`](Self::lights_shape), `mask` 1 x 1 x H x W; returns normals
+    /// 1 x 3 x H x W.
     pub fn run(
         &self,
         images: Array5<f32>,
-        lights: Array3<f32>,
+        lights: ArrayD<f32>,
         mask: Array4<f32>,
     ) -> Result<Array4<f32>> {
         let (_, q, _, h, w) = images.dim();
+        let want = self.lights_shape(q, h, w);
+        if lights.shape() != want.as_slice() || mask.dim() != (1, 1, h, w) {
+            return Err(SolveError::Inference(format!(
+                "{}: lights {:?} and mask {:?} do not fit images {:?} ({}: lights {want:?})",
+                self.path.display(),
+                lights.shape(),
+                mask.shape(),
+                images.shape(),
+                self.contract
+            )));
+        }
         let plan = self.plan(q, h, w)?;
         let mut inputs: [Option<TValue>; 3] = [None, None, None];
         inputs[self.slots[0]] = Some(Tensor::from(images).into());
@@ -192,8 +229,9 @@ fn contract(path: &Path, message: impl Into<String>) -> SolveError {
     }
 }
 
-/// Checks opset, inputs and output of the graph against `model/CONTRACT.md`.
-pub fn check_graph(proto: &pb::ModelProto, path: &Path) -> Result<()> {
+/// Checks opset, inputs and output of the graph against `version` of `model/CONTRACT.md`.
+pub fn check_graph(proto: &pb::ModelProto, path: &Path, version: Contract) -> Result<()> {
+    let inputs_spec = inputs(version);
     let opset = proto
         .opset_import
         .iter()
@@ -216,7 +254,7 @@ pub fn check_graph(proto: &pb::ModelProto, path: &Path) -> Result<()> {
         .filter(|i| !graph.initializer.iter().any(|t| t.name == i.name))
         .collect();
     let names: Vec<&str> = inputs.iter().map(|i| i.name.as_str()).collect();
-    let want: Vec<&str> = INPUTS.iter().map(|(n, _, _)| *n).collect();
+    let want: Vec<&str> = inputs_spec.iter().map(|(n, _, _)| *n).collect();
     let mut sorted = names.clone();
     sorted.sort_unstable();
     let mut want_sorted = want.clone();
@@ -227,7 +265,7 @@ pub fn check_graph(proto: &pb::ModelProto, path: &Path) -> Result<()> {
             format!("inputs are {names:?}, the contract has {want:?}"),
         ));
     }
-    for (name, rank, fixed) in INPUTS {
+    for (name, rank, fixed) in inputs_spec {
         let info = inputs.iter().find(|i| i.name == name).expect("checked");
         check_value(info, rank, fixed, true, path)?;
     }

@@ -74,7 +74,7 @@ fn the_solver_applies_the_canonical_order() {
             .mapv(|m| if m { 1.0f32 } else { 0.0 })
             .insert_axis(Axis(0))
             .insert_axis(Axis(0));
-        solver.network().run(images, lights, mask).unwrap()
+        solver.network().run(images, lights.into_dyn(), mask).unwrap()
     };
     let canonical: Vec<usize> = (0..p.len()).collect();
     let reversed: Vec<usize> = (0..p.len()).rev().collect();
