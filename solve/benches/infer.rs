@@ -11,7 +11,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use clap::Parser;
-use ndarray::{Array2, Array3, Array4, Array5};
+use ndarray::{Array2, Array3, Array4, Array5, ArrayD};
 use rig_diligent::Stack;
 use rig_solve::{Cnn, CnnOptions, Solver};
 
@@ -133,7 +133,9 @@ fn main() {
         }
     } else {
         let images = Array5::from_shape_fn((1, q, 3, s, s), |_| uniform(&mut seed));
-        let lights = Array3::from_shape_fn((1, q, 3), |(_, k, c)| ls[k][c]);
+        // One direction per frame (v1), or the same as a constant per-pixel map (v2).
+        let shape = cnn.network().lights_shape(q, s, s);
+        let lights = ArrayD::from_shape_fn(shape, |i| ls[i[1]][i[2]]);
         let mask = Array4::from_elem((1, 1, s, s), 1.0f32);
         for i in 0..=args.runs {
             let t = Instant::now();
