@@ -117,6 +117,29 @@ pub fn build(
     build_with(kind, model, cnn::EMBEDDED, options)
 }
 
+/// The network: `model` (an `.onnx` file with its card beside it), else the one embedded
+/// in the binary; `None` when this build has none. The one loader behind [`build`] (and so
+/// `rigd reconstruct`) and `rigd serve`'s solvers, so that both run the same model with the
+/// same defaults ([`CnnOptions::subset`] from the card among them).
+pub fn load_cnn(model: Option<&Path>, options: &CnnOptions) -> Result<Option<Cnn>> {
+    load_cnn_with(model, cnn::EMBEDDED, options)
+}
+
+fn load_cnn_with(
+    model: Option<&Path>,
+    embedded: Option<(&[u8], &[u8])>,
+    options: &CnnOptions,
+) -> Result<Option<Cnn>> {
+    match model {
+        Some(path) => Cnn::load(path, options.clone()).map(Some),
+        None => embedded
+            .map(|(onnx, card)| {
+                Cnn::from_bytes(onnx, card, Path::new("<embedded>"), options.clone())
+            })
+            .transpose(),
+    }
+}
+
 /// [`build`] with `embedded` standing for the model built into the binary.
 fn build_with(
     kind: SolverKind,
@@ -130,34 +153,24 @@ fn build_with(
     Ok(match kind {
         SolverKind::Ls => Arc::new(Classical::least_squares()),
         SolverKind::Robust => Arc::new(Classical::robust()),
-        SolverKind::Cnn => {
-            let cnn = match model {
-                Some(path) => Some(Cnn::load(path, options.clone())?),
-                None => embedded
-                    .map(|(onnx, card)| {
-                        Cnn::from_bytes(onnx, card, Path::new("<embedded>"), options.clone())
-                    })
-                    .transpose()?,
-            };
-            match cnn {
-                Some(cnn) => {
-                    if cnn.card().is_untrained() {
-                        tracing::warn!(
-                            model = %cnn.source().display(),
-                            "the model card says these weights are untrained"
-                        );
-                    }
-                    Arc::new(cnn)
-                }
-                None => {
+        SolverKind::Cnn => match load_cnn_with(model, embedded, options)? {
+            Some(cnn) => {
+                if cnn.card().is_untrained() {
                     tracing::warn!(
-                        "this build has no embedded model and none was given: \
-                         falling back to least squares"
+                        model = %cnn.source().display(),
+                        "the model card says these weights are untrained"
                     );
-                    Arc::new(Classical::least_squares())
                 }
+                Arc::new(cnn)
             }
-        }
+            None => {
+                tracing::warn!(
+                    "this build has no embedded model and none was given: \
+                         falling back to least squares"
+                );
+                Arc::new(Classical::least_squares())
+            }
+        },
     })
 }
 

@@ -50,7 +50,8 @@ pub struct Args {
     #[arg(long)]
     pub tile: Option<usize>,
     /// Run the network on interleaved subsets of about this many images and average the
-    /// normals, when there are more lights than that; default: one pass over all.
+    /// normals, when there are more lights than that; default: the most images the model
+    /// was trained on (its card); 0: one pass over all.
     #[arg(long)]
     pub subset: Option<usize>,
     /// Lighting model: auto (near LEDs when DIR has rig_model.json, else distant), distant

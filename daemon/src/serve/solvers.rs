@@ -14,9 +14,8 @@ use rig_diligent::Stack;
 
 use crate::capture::{BoxError, Reconstruction, Reconstructor};
 use crate::http::Component;
-use rig_solve::cnn::card::ModelCard;
 use rig_solve::nearfield;
-use rig_solve::{Classical, Cnn, CnnOptions, Mesh, Solver, SolverKind};
+use rig_solve::{Classical, CnnOptions, Mesh, Solver, SolverKind};
 
 /// The solvers a daemon offers, the default first.
 pub struct SolverSet {
@@ -39,11 +38,7 @@ impl SolverSet {
     /// Loads the model (`model`, else the one embedded in the binary) and orders the solvers
     /// with `default` first. A model that fails its checks is an error, never a fallback.
     pub fn load(default: SolverKind, model: Option<&Path>) -> anyhow::Result<SolverSet> {
-        let options = CnnOptions::default();
-        let cnn = match model {
-            Some(p) => Some(Cnn::load(p, options)?),
-            None => Cnn::embedded(options).transpose()?,
-        };
+        let cnn = rig_solve::load_cnn(model, &CnnOptions::default())?;
         let mut warnings = Vec::new();
         let (cnn, info) = match cnn {
             Some(c) => {
@@ -58,9 +53,8 @@ impl SolverSet {
                     warnings.push(format!("the model {} is untrained", info.source));
                 }
                 // A model trained on at most N images sees larger stacks as interleaved
-                // subsets of N (better than one pass on the ball: see model/README.md).
-                let subset = trained_images_max(c.card());
-                let c: Arc<dyn Solver> = Arc::new(c.with_subset(subset));
+                // subsets of N (`CnnOptions::subset`'s default, from the card).
+                let c: Arc<dyn Solver> = Arc::new(c);
                 (Some(c), Some(info))
             }
             None => (None, None),
@@ -135,11 +129,6 @@ impl SolverSet {
 }
 
 /// The most images per sample the card says the model was trained on (`"8-64"` -> 64).
-fn trained_images_max(card: &ModelCard) -> Option<usize> {
-    let images = card.training.get("images")?.as_str()?;
-    images.rsplit('-').next()?.trim().parse().ok()
-}
-
 impl Reconstructor for SolverSet {
     fn solvers(&self) -> Vec<String> {
         self.solvers.iter().map(|s| s.name().to_owned()).collect()

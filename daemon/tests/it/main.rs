@@ -32,3 +32,4 @@ mod hw_v4l2;
 mod robot_session;
 mod serial_link;
 mod serve_aravis_sim;
+mod solver_paths;

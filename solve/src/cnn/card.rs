@@ -199,6 +199,15 @@ impl ModelCard {
             .unwrap_or(&serde_json::Value::Null)
     }
 
+    /// The range of image counts the model was trained on (`training.images`, `"16-16"`,
+    /// `"8-64"` or `"32"`), when the card says.
+    pub fn trained_images(&self) -> Option<(usize, usize)> {
+        let text = self.training.get("images")?.as_str()?;
+        let (lo, hi) = text.split_once('-').unwrap_or((text, text));
+        let (lo, hi) = (lo.trim().parse().ok()?, hi.trim().parse().ok()?);
+        (lo <= hi && lo > 0).then_some((lo, hi))
+    }
+
     /// Whether the card says the weights were never trained (a placeholder).
     pub fn is_untrained(&self) -> bool {
         let steps = self
@@ -296,6 +305,23 @@ mod tests {
         bad.config.padding = Some("zeros".into());
         let e = bad.check(b"onnx", Path::new("m.onnx")).unwrap_err();
         assert!(e.to_string().contains("padding"), "{e}");
+    }
+
+    #[test]
+    fn trained_image_counts_are_read() {
+        let read = |images: &str| {
+            let extra = format!(r#", "training": {{"images": "{images}"}}"#);
+            ModelCard::parse(&card(&extra), Path::new("m.json"))
+                .unwrap()
+                .trained_images()
+        };
+        assert_eq!(read("16-16"), Some((16, 16)));
+        assert_eq!(read("8-64"), Some((8, 64)));
+        assert_eq!(read("32"), Some((32, 32)));
+        assert_eq!(read("64-8"), None);
+        assert_eq!(read("many"), None);
+        let c = ModelCard::parse(&card(""), Path::new("m.json")).unwrap();
+        assert_eq!(c.trained_images(), None);
     }
 
     #[test]

@@ -59,8 +59,10 @@ pub struct CnnOptions {
     /// Working memory one tile may use, in MiB, when `tile` is `None`.
     pub memory_mb: usize,
     /// Solve more than this many images as interleaved subsets of about this size (in
-    /// canonical order) and average the normals, for models trained on fewer images;
-    /// `None`: one pass over all.
+    /// canonical order) and average the normals, for models trained on fewer images.
+    /// `None`: the most images the model was trained on, from its card
+    /// ([`ModelCard::trained_images`]; one pass when the card does not say); `Some(0)`: one
+    /// pass over all.
     pub subset: Option<usize>,
 }
 
@@ -161,10 +163,19 @@ impl Cnn {
         side.clamp(floor, MAX_TILE)
     }
 
+    /// The subset size in use ([`CnnOptions::subset`]), `None` for one pass over all.
+    pub fn subset(&self) -> Option<usize> {
+        match self.options.subset {
+            Some(0) => None,
+            Some(s) => Some(s),
+            None => self.card.trained_images().map(|(_, most)| most),
+        }
+    }
+
     /// Number of interleaved subsets `q` images are solved in (1: one pass).
     pub fn parts(&self, q: usize) -> usize {
-        match self.options.subset {
-            Some(s) if s > 0 && q > s => ((q as f64 / s as f64).round() as usize).max(1),
+        match self.subset() {
+            Some(s) if q > s => ((q as f64 / s as f64).round() as usize).max(1),
             _ => 1,
         }
     }

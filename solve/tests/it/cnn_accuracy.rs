@@ -31,7 +31,11 @@ fn the_shipped_network_on_the_ball() {
         .clone();
     assert!(!card.is_untrained(), "the shipped model is a placeholder");
     let e16 = mean_error(CnnOptions::default(), LightSelection::Spread(16));
-    let e96 = mean_error(CnnOptions::default(), LightSelection::All);
+    let one_pass = CnnOptions {
+        subset: Some(0),
+        ..CnnOptions::default()
+    };
+    let e96 = mean_error(one_pass, LightSelection::All);
     let subsets = CnnOptions {
         subset: Some(16),
         ..CnnOptions::default()

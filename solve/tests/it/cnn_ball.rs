@@ -36,8 +36,8 @@ fn max_diff(a: &NormalMap, b: &NormalMap) -> f32 {
         .fold(0.0, f32::max)
 }
 
-/// A quarter of the ball with 16 lights, touching the frame's top and left borders.
-/// The ball's upper-left quarter, or `None` when the ball is absent.
+/// A quarter of the ball with 16 lights, touching the frame's top and left borders, or
+/// `None` when the ball is absent.
 fn quarter() -> Option<Stack> {
     let ball = ball16()?;
     let bbox = rig_solve::preprocess::mask_bbox(&ball.mask).unwrap();
@@ -74,7 +74,10 @@ fn the_solver_applies_the_canonical_order() {
             .mapv(|m| if m { 1.0f32 } else { 0.0 })
             .insert_axis(Axis(0))
             .insert_axis(Axis(0));
-        solver.network().run(images, lights.into_dyn(), mask).unwrap()
+        solver
+            .network()
+            .run(images, lights.into_dyn(), mask)
+            .unwrap()
     };
     let canonical: Vec<usize> = (0..p.len()).collect();
     let reversed: Vec<usize> = (0..p.len()).rev().collect();
