@@ -114,9 +114,10 @@ def test_shipped_weights_match_their_card():
     onnx_path = Path(__file__).resolve().parents[1] / "weights" / "mtpscnn.onnx"
     card = json.loads(onnx_path.with_suffix(".json").read_text())
     assert card["onnx_sha256"] == sha256(onnx_path)
-    assert (card["contract"], card["preprocess"], card["order"]) == ("mtpscnn-onnx/1", "rms-v1", "azimuth-v1")
+    assert (card["contract"], card["preprocess"], card["order"]) == ("mtpscnn-onnx/2", "rms-v1", "azimuth-v1")
+    assert card["training"]["images"] == "16-16"  # the daemon's default subset
     cfg = Config.from_card(card["config"])
-    assert cfg.contract == card["contract"]  # an old card (no padding entry) reads as v1
+    assert cfg.contract == card["contract"] and cfg.card()["padding"] == "circular"
     assert card["receptive_radius"] == cfg.receptive_radius
     g = onnx.load(str(onnx_path))
     assert [i.name for i in g.graph.input] == list(INPUTS) and [o.name for o in g.graph.output] == list(OUTPUTS)

@@ -63,9 +63,10 @@ fn the_shipped_network_on_the_ball() {
     }
 }
 
-// Measured 8.888, 11.845 and 7.769 degrees with the cpu-profile weights of 2026-12-14
-// (width 16: 1502 steps, then 4000 more warm-started; model/README.md); least squares gives
-// 4.05 and 3.78 (`classical_ball.rs`).
-const CNN_16_BOUND: f64 = 9.2;
-const CNN_96_BOUND: f64 = 12.2;
-const CNN_96_SUBSETS_BOUND: f64 = 8.1;
+// Measured 4.612, 16.244 and 4.758 degrees with the cpu32 weights of 2026-12-18 (width 32,
+// contract v2, 16 images; the run's best validation checkpoint, step 1500; model/README.md);
+// least squares gives 4.05 and 3.78 (`classical_ball.rs`). Trained on 16 images, the network
+// is far off in one pass over 96: the daemon's default is subsets of 16.
+const CNN_16_BOUND: f64 = 4.7;
+const CNN_96_BOUND: f64 = 16.5;
+const CNN_96_SUBSETS_BOUND: f64 = 4.9;

@@ -3,7 +3,7 @@
 
 use std::sync::OnceLock;
 
-use ndarray::{Array3, Axis};
+use ndarray::{ArrayD, Axis};
 use rig_diligent::{NormalMap, Stack};
 use rig_solve::preprocess::{Prepared, rms_normalise};
 use rig_solve::{Cnn, CnnOptions, LightSelection, Solver};
@@ -68,7 +68,10 @@ fn the_solver_applies_the_canonical_order() {
     rms_normalise(&mut p.images);
     let run = |order: &[usize]| {
         let images = p.images.select(Axis(0), order).insert_axis(Axis(0));
-        let lights = Array3::from_shape_fn((1, order.len(), 3), |(_, k, c)| p.lights[order[k]][c]);
+        // One direction per frame, or (contract v2) the same as a constant per-pixel map.
+        let (h, w) = p.mask.dim();
+        let shape = solver.network().lights_shape(order.len(), h, w);
+        let lights = ArrayD::from_shape_fn(shape, |i| p.lights[order[i[1]]][i[2]]);
         let mask = p
             .mask
             .mapv(|m| if m { 1.0f32 } else { 0.0 })
