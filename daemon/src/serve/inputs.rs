@@ -13,12 +13,23 @@ use crate::store::{CaptureRequest, Trigger};
 /// Follows `lights`' events until `stop`; a rising edge of the trigger input submits a
 /// capture with the default request. A full queue drops the edge (logged): the robot's
 /// handshake has to wait for the rig, as `BUSY` tells a robot on the line protocol.
-pub async fn follow(
+///
+/// It subscribes when called, not when the future first runs, so that an edge between
+/// `tokio::spawn(follow(..))` and the task's first poll is not lost.
+pub fn follow(
     lights: Arc<dyn LightController>,
     scheduler: Scheduler,
     stop: CancellationToken,
+) -> impl std::future::Future<Output = ()> + Send + 'static {
+    let events = lights.events();
+    follow_events(events, scheduler, stop)
+}
+
+async fn follow_events(
+    mut events: tokio::sync::broadcast::Receiver<LightEvent>,
+    scheduler: Scheduler,
+    stop: CancellationToken,
 ) {
-    let mut events = lights.events();
     loop {
         let ev = tokio::select! {
             e = events.recv() => e,

@@ -230,12 +230,12 @@ async fn the_trigger_input_starts_a_capture() {
     );
     let stop = tokio_util::sync::CancellationToken::new();
     let mut events = sched.subscribe();
-    let follower = tokio::spawn(rigd::serve::inputs::follow(
-        lights.clone(),
-        sched.clone(),
-        stop.clone(),
-    ));
+    // The follower subscribes when made, so an edge before its task first runs still
+    // counts: here the task starts only after the edge has reached the daemon.
+    let follower = rigd::serve::inputs::follow(lights.clone(), sched.clone(), stop.clone());
     rig.controller.set_trigger_input(true);
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let follower = tokio::spawn(follower);
     let id = loop {
         // Generous: the other tests of this binary share the cores.
         let e = tokio::time::timeout(Duration::from_secs(60), events.recv())
