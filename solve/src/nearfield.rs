@@ -254,13 +254,7 @@ pub fn normalised_stack(stack: &Stack, rig: &RigModel, depth: &Array2<f32>) -> S
     let e0: Vec<[f64; 3]> = (0..stack.len())
         .map(|k| rig.incidence(k, centre).irradiance)
         .collect();
-    for ((y, x), &m) in stack.mask.indexed_iter() {
-        if !m {
-            continue;
-        }
-        let p = rig
-            .camera
-            .point(y as f64, x as f64, f64::from(depth[[y, x]]));
+    for ((y, x), p) in surface_points(&stack.mask, rig, depth) {
         for (k, f) in frames.iter_mut().enumerate() {
             let e = rig.incidence(k, p).irradiance;
             for c in 0..3 {
@@ -290,13 +284,7 @@ pub fn normalised_stack(stack: &Stack, rig: &RigModel, depth: &Array2<f32>) -> S
 pub fn light_maps(mask: &Array2<bool>, rig: &RigModel, depth: &Array2<f32>) -> Vec<Array3<f32>> {
     let (h, w) = mask.dim();
     let mut maps = vec![Array3::<f32>::zeros((h, w, 3)); rig.len()];
-    for ((y, x), &m) in mask.indexed_iter() {
-        if !m {
-            continue;
-        }
-        let p = rig
-            .camera
-            .point(y as f64, x as f64, f64::from(depth[[y, x]]));
+    for ((y, x), p) in surface_points(mask, rig, depth) {
         for (k, map) in maps.iter_mut().enumerate() {
             let l = rig.incidence(k, p).direction;
             for c in 0..3 {
@@ -307,19 +295,30 @@ pub fn light_maps(mask: &Array2<bool>, rig: &RigModel, depth: &Array2<f32>) -> V
     maps
 }
 
-/// The mean surface point of the object at `depth`.
-pub fn mean_point(stack: &Stack, rig: &RigModel, depth: &Array2<f32>) -> [f64; 3] {
-    let (mut s, mut n) = ([0.0f64; 3], 0.0);
-    for ((y, x), &m) in stack.mask.indexed_iter() {
-        if m {
+/// Every pixel of `mask` with its surface point at `depth` (millimetres, the rig's frame).
+fn surface_points<'a>(
+    mask: &'a Array2<bool>,
+    rig: &'a RigModel,
+    depth: &'a Array2<f32>,
+) -> impl Iterator<Item = ((usize, usize), [f64; 3])> + 'a {
+    mask.indexed_iter()
+        .filter(|(_, m)| **m)
+        .map(move |((y, x), _)| {
             let p = rig
                 .camera
                 .point(y as f64, x as f64, f64::from(depth[[y, x]]));
-            for c in 0..3 {
-                s[c] += p[c];
-            }
-            n += 1.0;
+            ((y, x), p)
+        })
+}
+
+/// The mean surface point of the object at `depth`.
+pub fn mean_point(stack: &Stack, rig: &RigModel, depth: &Array2<f32>) -> [f64; 3] {
+    let (mut s, mut n) = ([0.0f64; 3], 0.0);
+    for (_, p) in surface_points(&stack.mask, rig, depth) {
+        for c in 0..3 {
+            s[c] += p[c];
         }
+        n += 1.0;
     }
     if n == 0.0 {
         return rig.working_point();

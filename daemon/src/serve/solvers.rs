@@ -128,7 +128,6 @@ impl SolverSet {
     }
 }
 
-/// The most images per sample the card says the model was trained on (`"8-64"` -> 64).
 impl Reconstructor for SolverSet {
     fn solvers(&self) -> Vec<String> {
         self.solvers.iter().map(|s| s.name().to_owned()).collect()

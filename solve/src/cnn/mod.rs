@@ -127,13 +127,6 @@ impl Cnn {
         })
     }
 
-    /// The same model, solving stacks of more than `subset` images as interleaved subsets
-    /// (see [`CnnOptions::subset`]).
-    pub fn with_subset(mut self, subset: Option<usize>) -> Cnn {
-        self.options.subset = subset;
-        self
-    }
-
     /// The model card.
     pub fn card(&self) -> &ModelCard {
         &self.card
