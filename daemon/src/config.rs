@@ -21,6 +21,7 @@
 //! | `mask` | `scene` on simulated cameras, else `auto` (or a PNG path) | `RIGD_MASK` | `--mask` |
 //! | `scene` | `lathe` (any `rig-sim scenes` name, or a scene file) | `RIGD_SCENE` | `--scene` |
 //! | `[gpio]` | the pin map of `hw::lights::gpio::GpioConfig::default()` | | |
+//! | `[inspection]` | `enabled = false`; the keys of `rig_solve::inspect::Options` | | |
 //!
 //! `calibration` is a folder holding `light_directions.txt` and `light_intensities.txt`
 //! (what `rigd calibrate lights` and `rigd calibrate intensities` write), or one light file
@@ -46,6 +47,7 @@ use serde::Deserialize;
 
 pub use values::{ByteSize, CameraSpec, LightsSpec, MaskSpec, RobotListen};
 
+use crate::capture::InspectionConfig;
 use crate::hw::lights::gpio::GpioConfig;
 use rig_solve::SolverKind;
 
@@ -89,6 +91,8 @@ pub struct Config {
     pub gpio: GpioConfig,
     /// What the simulated rig looks at: a built-in scene or a scene file.
     pub scene: String,
+    /// Whether captures are inspected unless their request says, and how.
+    pub inspection: InspectionConfig,
 }
 
 /// What went wrong loading the configuration; every message names its source.
@@ -210,6 +214,8 @@ struct Layer {
     /// File only: a table.
     gpio: Option<GpioConfig>,
     scene: Option<String>,
+    /// File only: a table.
+    inspection: Option<InspectionConfig>,
 }
 
 /// Each key's environment variable and flag (none: no flag).
@@ -302,6 +308,7 @@ impl Layer {
             calibration: get(env, "calibration", |s| Ok(PathBuf::from(s)))?,
             mask: get(env, "mask", str::parse)?,
             gpio: None,
+            inspection: None,
             scene: get(env, "scene", |s| Ok(s.to_owned()))?,
         })
     }
@@ -325,6 +332,7 @@ impl Layer {
             calibration: a.calibration.clone(),
             mask: a.mask.clone(),
             gpio: None,
+            inspection: None,
             scene: a.scene.clone(),
         }
     }
@@ -387,7 +395,8 @@ impl Layer {
             workers,
             solver,
             gpio,
-            scene
+            scene,
+            inspection
         );
         if let Some(r) = self.robot_listen {
             cfg.robot_listen = r.0;
@@ -464,6 +473,7 @@ impl Config {
             mask: None,
             gpio: GpioConfig::default(),
             scene: DEFAULT_SCENE.to_owned(),
+            inspection: InspectionConfig::default(),
         }
     }
 

@@ -52,6 +52,16 @@ pub fn write_normals(path: &Path, normals: &Array3<f32>) -> Result<()> {
     write(path, normals)
 }
 
+/// Writes a float32 H x W x C array (albedo, gradient, curvature channels).
+pub fn write_channels(path: &Path, a: &Array3<f32>) -> Result<()> {
+    write(path, a)
+}
+
+/// Reads a float32 H x W x C array.
+pub fn read_channels(path: &Path) -> Result<Array3<f32>> {
+    read(path)
+}
+
 /// Reads a float32 H x W map (depth).
 pub fn read_map(path: &Path) -> Result<Array2<f32>> {
     read(path)

@@ -56,6 +56,20 @@ fn encode(path: &Path, w: usize, h: usize, bytes: &[u8], color: ExtendedColorTyp
         .map_err(|e| image_error(path, e))
 }
 
+/// Writes an 8-bit RGB view (`w * h * 3` bytes, row-major) as PNG.
+pub fn write_rgb8(path: &Path, w: usize, h: usize, bytes: &[u8]) -> Result<()> {
+    encode(path, w, h, bytes, ExtendedColorType::Rgb8)
+}
+
+/// The PNG file of an 8-bit RGB view, in memory (for serving without a file).
+pub fn encode_rgb8(w: usize, h: usize, bytes: &[u8]) -> Result<Vec<u8>> {
+    let mut out = Vec::new();
+    let enc = PngEncoder::new_with_quality(&mut out, CompressionType::Fast, FilterType::Adaptive);
+    enc.write_image(bytes, w as u32, h as u32, ExtendedColorType::Rgb8)
+        .map_err(|e| image_error(Path::new("view.png"), e))?;
+    Ok(out)
+}
+
 /// Writes an H x W x 3 frame (0..=1) as a 16-bit RGB PNG.
 pub fn write_frame16(path: &Path, frame: ArrayView3<f32>) -> Result<()> {
     let (h, w, c) = frame.dim();

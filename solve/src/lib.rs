@@ -25,10 +25,12 @@
 //!   ([`nearfield::reconstruct`]).
 //! - [`integrate`]: depth from normals (orthographic and pinhole; faer's sparse Cholesky).
 //! - [`mesh`]: triangle meshes from depth, binary PLY.
+//! - [`inspect`]: albedo, gradient, curvature, detrended height, defects, relighting.
 
 pub mod classical;
 pub mod cnn;
 pub mod error;
+pub mod inspect;
 pub mod integrate;
 pub mod lights;
 pub mod mesh;

@@ -23,10 +23,12 @@
 //! - `pipeline`: the post-capture work (store, reconstruct, quality figures).
 //! - [`sequencer`]: [`sequencer::RigSequencer`], the [`Sequencer`] over an LED controller and
 //!   a camera (`crate::hw`), with its [`sequencer::Calibration`].
+//! - [`inspection`]: whether a capture is inspected, and what `meta.json` records of it.
 //! - [`fake`]: a fake rig and solver for tests.
 
 pub mod event;
 pub mod fake;
+pub mod inspection;
 mod pipeline;
 mod rig_loop;
 pub mod scheduler;
@@ -35,6 +37,7 @@ pub mod ticket;
 pub mod traits;
 
 pub use event::Event;
+pub use inspection::{InspectionConfig, InspectionMeta};
 pub use scheduler::{RigStatus, Scheduler, SchedulerOptions};
 pub use ticket::{CancelError, Progress, ReconstructError, SubmitError, Ticket};
 pub use traits::{

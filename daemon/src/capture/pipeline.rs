@@ -9,9 +9,10 @@ use tokio::sync::OwnedSemaphorePermit;
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 
-use super::Captured;
+use super::inspection::{self, InspectionMeta};
 use super::rig_loop::{error_chain, panic_message};
 use super::scheduler::Shared;
+use super::{BoxError, Captured};
 use crate::store::{
     CaptureMeta, CaptureState, Failure, FailureKind, GroundTruthError, Quality, Timestamp,
 };
@@ -148,7 +149,16 @@ pub(super) async fn after_capture(
     let rec = sh.reconstructor.clone();
     let s = stack.clone();
     let solver = meta.request.solver.clone();
-    let result = tokio::task::spawn_blocking(move || rec.reconstruct(&s, solver.as_deref())).await;
+    let (inspection, asked) = (sh.options.inspection.clone(), meta.request.inspect);
+    let result = tokio::task::spawn_blocking(move || {
+        let r = rec.reconstruct(&s, solver.as_deref())?;
+        // On the same worker: inspection is part of the reconstruction's cost.
+        let i = (r.normals.dim() == (s.height(), s.width(), 3))
+            .then(|| inspection::run(&s, &r, &inspection, asked))
+            .flatten();
+        Ok::<_, BoxError>((r, i))
+    })
+    .await;
     drop(worker);
     meta.timings.reconstruct_ms = Some(t.elapsed().as_millis() as u64);
     if cancel.is_cancelled() {
@@ -162,7 +172,7 @@ pub(super) async fn after_capture(
         .await;
         return;
     }
-    let r = match result {
+    let (r, inspected) = match result {
         Ok(Ok(r)) => r,
         Ok(Err(e)) => {
             sh.fail(
@@ -198,6 +208,19 @@ pub(super) async fn after_capture(
     meta.quality.solver = r.figures.clone();
     meta.quality.lighting = r.lighting.clone();
     meta.versions.extend(r.versions.clone());
+    let inspected = match inspected {
+        Some(Ok(i)) => {
+            meta.quality.defects = Some(i.summary.defect_count as u64);
+            meta.inspection = Some(InspectionMeta::of(&i));
+            Some(i)
+        }
+        Some(Err(e)) => {
+            tracing::warn!(id = %meta.id, error = %e, "inspection failed; the normals are kept");
+            meta.inspection = Some(InspectionMeta::failed(e));
+            None
+        }
+        None => None,
+    };
     if let Some(gt) = &ground_truth {
         match ErrorStats::compare(&r.normals, gt, &stack.mask) {
             Ok(e) => {
@@ -227,6 +250,7 @@ pub(super) async fn after_capture(
             &r.normals,
             &stack.mask,
             r.depth.as_ref().zip(r.mesh.as_deref()),
+            inspected.as_ref(),
         );
         (m, res)
     })

@@ -20,7 +20,7 @@ use crate::store::{
 };
 
 /// How the scheduler behaves.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct SchedulerOptions {
     /// Captures that may wait for the rig; one more is refused with [`SubmitError::Busy`].
     pub queue_size: usize,
@@ -31,6 +31,8 @@ pub struct SchedulerOptions {
     pub workers: usize,
     /// Events a slow subscriber may fall behind by before it misses some.
     pub event_capacity: usize,
+    /// Whether captures are inspected unless their request says, and how.
+    pub inspection: super::InspectionConfig,
 }
 
 impl Default for SchedulerOptions {
@@ -40,6 +42,7 @@ impl Default for SchedulerOptions {
             capture_timeout: Duration::from_secs(60),
             workers: 1,
             event_capacity: 1024,
+            inspection: super::InspectionConfig::default(),
         }
     }
 }
@@ -141,6 +144,11 @@ impl Scheduler {
         let handle = tokio::spawn(rig_loop::run(shared.clone()));
         *shared.main.lock().expect("scheduler lock") = Some(handle);
         Scheduler { shared }
+    }
+
+    /// The options it was started with.
+    pub fn options(&self) -> &SchedulerOptions {
+        &self.shared.options
     }
 
     /// The store the scheduler writes to.

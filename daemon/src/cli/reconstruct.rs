@@ -9,6 +9,8 @@
 //!   normals, faces inside the mask only);
 //! - `reconstruction.json`: the lighting used and the near-field rounds (normal change and
 //!   mean depth per round).
+//! - with `--inspect`: the inspection files (`rig_solve::inspect::files::FILES`: albedo,
+//!   gradient, curvature, relief, defect score and list, with their PNG views).
 //!
 //! When `--out` is another folder, `mask.png` is copied there too so that `rigd eval` finds
 //! it. When DIR has `Normal_gt.npy` the mean angular error is printed, and with
@@ -62,8 +64,45 @@ pub struct Args {
     #[arg(long, default_value_t = 8)]
     pub max_rounds: usize,
     /// Normals only: no depth.npy or mesh.ply.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "inspect")]
     pub no_depth: bool,
+    /// Also write the inspection outputs: albedo, gradient, curvature, detrended height
+    /// (relief) and the defect map and list (defects.json).
+    #[arg(long)]
+    pub inspect: bool,
+    /// Defect threshold, in robust spreads of the relief [default: 5].
+    #[arg(long, requires = "inspect")]
+    pub defect_threshold: Option<f32>,
+    /// The least |relief| of a defect pixel, in the depth's unit (mm with a rig model)
+    /// [default: 0].
+    #[arg(long, requires = "inspect")]
+    pub min_defect_height: Option<f32>,
+    /// The smallest defect, pixels [default: 4].
+    #[arg(long, requires = "inspect")]
+    pub min_defect_area: Option<usize>,
+    /// The low-pass the relief removes, pixels [default: 6].
+    #[arg(long, requires = "inspect")]
+    pub detrend_px: Option<f32>,
+    /// Smoothing of the gradient before the curvature, pixels [default: 1.5].
+    #[arg(long, requires = "inspect")]
+    pub curvature_px: Option<f32>,
+    /// Pixels nearer the outline than this are not scored for defects [default: 12].
+    #[arg(long, requires = "inspect")]
+    pub rim_px: Option<f32>,
+}
+
+impl Args {
+    /// The inspection options the flags give, over the defaults.
+    pub fn inspect_options(&self) -> rig_solve::inspect::Options {
+        let mut o = rig_solve::inspect::Options::default();
+        o.threshold = self.defect_threshold.unwrap_or(o.threshold);
+        o.min_height = self.min_defect_height.unwrap_or(o.min_height);
+        o.min_area_px = self.min_defect_area.unwrap_or(o.min_area_px);
+        o.detrend_sigma_px = self.detrend_px.unwrap_or(o.detrend_sigma_px);
+        o.curvature_sigma_px = self.curvature_px.unwrap_or(o.curvature_sigma_px);
+        o.rim_px = self.rim_px.unwrap_or(o.rim_px);
+        o
+    }
 }
 
 /// What `rigd reconstruct` did.
@@ -86,6 +125,8 @@ pub struct Report {
     /// RMS depth error against `depth_gt.npy` (millimetres) when DIR has one and depth was
     /// integrated with a rig model.
     pub depth_rms: Option<f64>,
+    /// With `--inspect`: what the inspection found.
+    pub inspection: Option<rig_solve::inspect::Summary>,
 }
 
 /// Runs `rigd reconstruct`.
@@ -123,6 +164,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(d) = r.depth_rms {
         println!("against depth_gt.npy: rms {d:.3} mm");
     }
+    if let Some(i) = &r.inspection {
+        println!(
+            "inspection: {} defects (relief spread {:.4} {}), files in {}",
+            i.defect_count,
+            i.relief_spread,
+            i.length_unit,
+            r.normal_npy.parent().unwrap_or(Path::new(".")).display()
+        );
+    }
     Ok(())
 }
 
@@ -139,6 +189,10 @@ pub fn reconstruct(args: &Args) -> anyhow::Result<Report> {
     options.subset = args.subset;
     let solver = solve::build(args.solver, args.model.as_deref(), &options)?;
     let started = Instant::now();
+    let inspect_options = args.inspect.then(|| args.inspect_options());
+    if let Some(o) = &inspect_options {
+        o.validate()?;
+    }
     let near = nearfield::Options {
         lighting: args.lighting,
         max_iterations: args.max_rounds,
@@ -168,6 +222,14 @@ pub fn reconstruct(args: &Args) -> anyhow::Result<Report> {
             ));
         }
     }
+    let inspection = match &inspect_options {
+        Some(o) => {
+            let i = rig_solve::inspect::inspect_reconstruction(&stack, &rec, o)?;
+            i.write_to(&out, &stack.mask)?;
+            Some(i.summary)
+        }
+        None => None,
+    };
     let p = out.join("reconstruction.json");
     std::fs::write(&p, serde_json::to_vec_pretty(&rec.report)?)
         .with_context(|| format!("writing {}", p.display()))?;
@@ -186,6 +248,7 @@ pub fn reconstruct(args: &Args) -> anyhow::Result<Report> {
         error,
         lighting: rec.report,
         depth_rms,
+        inspection,
     })
 }
 

@@ -307,3 +307,32 @@ fn solver_calibration_mask_and_the_gpio_table() {
     let e = resolve(&["--config", &f], &[]).unwrap_err().to_string();
     assert!(e.contains("gpio"), "{e}");
 }
+
+#[test]
+fn the_inspection_table_enables_and_tunes_and_refuses_typos() {
+    let c = resolve(&[], &[]).unwrap();
+    assert!(!c.inspection.enabled);
+    let dir = tempfile::tempdir().unwrap();
+    let f = write(
+        &dir,
+        "i.toml",
+        "[inspection]\nenabled = true\nthreshold = 4.0\nmin_area_px = 9\n",
+    );
+    let c = resolve(&["--config", &f], &[]).unwrap();
+    assert!(c.inspection.enabled);
+    assert_eq!(c.inspection.options.threshold, 4.0);
+    assert_eq!(c.inspection.options.min_area_px, 9);
+    assert_eq!(
+        c.inspection.options.detrend_sigma_px,
+        rig_solve::inspect::Options::default().detrend_sigma_px
+    );
+    for (text, word) in [
+        ("[inspection]\nthreshhold = 4.0\n", "threshhold"),
+        ("[inspection]\nenabled = \"yes\"\n", "enabled"),
+        ("[inspection]\nthreshold = -1.0\n", "threshold"),
+    ] {
+        let f = write(&dir, "bad-i.toml", text);
+        let e = resolve(&["--config", &f], &[]).unwrap_err().to_string();
+        assert!(e.contains(word), "{text}: {e}");
+    }
+}

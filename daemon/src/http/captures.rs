@@ -57,6 +57,14 @@ impl<'a> CaptureView<'a> {
         if has(rig_diligent::rig_model::FILE) {
             links.insert("rig_model", format!("{base}/rig_model.json"));
         }
+        for (_, name, link) in super::inspection::ROUTES {
+            if has(name) {
+                links.insert(link, format!("{base}/{name}"));
+            }
+        }
+        if has(crate::store::NORMAL_NPY) {
+            links.insert("relight", format!("{base}/relight.png"));
+        }
         if meta.stack.is_some() {
             links.insert("frames", format!("{base}/frames/{{k}}.png"));
             links.insert("archive", format!("{base}/archive.tar"));

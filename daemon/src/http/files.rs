@@ -27,7 +27,7 @@ pub(super) const EXR: &str = "image/x-exr";
 
 /// Resolves `name` of capture `id` to a complete file, or says why there is none: not
 /// there yet while the capture runs (409 `not_ready`), or never (404 `no_such_file`).
-async fn resolve(
+pub(super) async fn resolve(
     st: &AppState,
     id: CaptureId,
     name: &str,
@@ -88,7 +88,7 @@ pub(super) fn attach(h: &mut axum::http::HeaderMap, name: &str) {
     }
 }
 
-async fn serve(
+pub(super) async fn serve(
     st: AppState,
     path: Result<Path<String>, PathRejection>,
     name: &str,

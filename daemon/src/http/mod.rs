@@ -35,6 +35,7 @@ mod captures;
 pub mod error;
 mod events;
 mod files;
+mod inspection;
 pub mod metrics;
 mod middleware;
 pub mod openapi;

@@ -197,6 +197,34 @@ pub fn document() -> Value {
     ] {
         paths.insert(path.into(), json!({ "get": file_op(summary, media) }));
     }
+    for (path, name, _) in super::inspection::ROUTES {
+        let what = rig_solve::inspect::files::FILES
+            .iter()
+            .find(|(n, _)| n == name)
+            .map_or("", |(_, w)| *w);
+        let summary = format!(
+            "Inspection output (when the capture was inspected; units in meta.json's inspection): {what}."
+        );
+        paths.insert(
+            (*path).into(),
+            json!({ "get": file_op(&summary, super::inspection::media_type(name)) }),
+        );
+    }
+    let mut relight = file_op(
+        "The part shaded from its normals and albedo (uniform grey without an inspection) for a distant light: albedo * max(n . l, 0), 8-bit sRGB on the albedo view's scale.",
+        "image/png",
+    );
+    relight["parameters"] = json!([id_param(),
+        { "name": "light", "in": "query", "schema": { "type": "string" },
+          "description": "x,y,z toward the light (x right, y up, z toward the camera); default 0,0,1." },
+        { "name": "azimuth_deg", "in": "query", "schema": { "type": "number" },
+          "description": "Instead of light: from +x toward +y, with elevation_deg." },
+        { "name": "elevation_deg", "in": "query", "schema": { "type": "number", "minimum": 0, "maximum": 90 },
+          "description": "Above the image plane; 90 is along the camera axis." }]);
+    paths.insert(
+        "/v1/captures/{id}/relight.png".into(),
+        json!({ "get": relight }),
+    );
     let mut frame = file_op(
         "Frame k as stored (16-bit PNG): 0.png is the dark frame, 1.png to q.png the lit frames in filenames.txt order.",
         "image/png",
@@ -223,7 +251,9 @@ pub fn document() -> Value {
     upload["parameters"] = json!([
         { "name": "format", "in": "query", "schema": { "type": "string", "enum": ["npy", "png", "json"] },
           "description": "Else chosen by Accept; npy by default." },
-        { "name": "solver", "in": "query", "schema": { "type": "string" } }
+        { "name": "solver", "in": "query", "schema": { "type": "string" } },
+        { "name": "inspect", "in": "query", "schema": { "type": "boolean" },
+          "description": "format=json: compute the inspection outputs (default: the daemon's [inspection] enabled)." }
     ]);
     upload["requestBody"] = json!({ "required": true, "content": { "multipart/form-data": { "schema": {
         "type": "object", "required": ["frames", "light_directions.txt", "light_intensities.txt"],
@@ -310,7 +340,9 @@ pub fn document() -> Value {
                                          "description": "qx qy qz qw, unit length" } } },
                     "tag": { "type": "string", "pattern": "^[A-Za-z0-9._-]{1,64}$" },
                     "solver": { "type": "string" },
-                    "reconstruct": { "type": "boolean", "default": true } } },
+                    "reconstruct": { "type": "boolean", "default": true },
+                    "inspect": { "type": "boolean",
+                                 "description": "Albedo, gradient, curvature, relief and defects beside the normals; default: the daemon's [inspection] enabled." } } },
                 "Capture": { "type": "object", "description": "The capture's meta.json with links.",
                     "required": ["id", "state", "timings", "links"], "properties": {
                         "id": { "type": "string" },
@@ -326,6 +358,9 @@ pub fn document() -> Value {
                         "quality": { "type": "object" },
                         "versions": { "type": "object" },
                         "files": { "type": "array", "items": { "type": "string" } },
+                        "inspection": { "type": "object", "description": "Units, figures and files of the inspection, or its error.",
+                            "properties": { "summary": { "type": "object" }, "error": { "type": "string" },
+                                            "files": { "type": "object", "additionalProperties": { "type": "string" } } } },
                         "links": { "type": "object", "additionalProperties": { "type": "string" } } } },
                 "CapturePage": { "type": "object", "required": ["items"], "properties": {
                     "items": { "type": "array", "items": { "$ref": "#/components/schemas/Capture" } },

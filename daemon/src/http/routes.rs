@@ -13,8 +13,8 @@ use tower_http::timeout::TimeoutLayer;
 use tower_http::trace::TraceLayer;
 
 use super::{
-    AppState, HttpOptions, archive, captures, events, files, metrics, middleware, openapi, rig,
-    upload,
+    AppState, HttpOptions, archive, captures, events, files, inspection, metrics, middleware,
+    openapi, rig, upload,
 };
 
 /// One route: its path template (axum syntax, as in OpenAPI) and method.
@@ -71,6 +71,14 @@ fn table(opts: &HttpOptions) -> (Router<AppState>, Vec<Route>) {
     );
     route("GET", "/v1/captures/{id}/depth.npy", get(files::depth_npy));
     route("GET", "/v1/captures/{id}/mesh.ply", get(files::mesh_ply));
+    for (path, name, _) in inspection::ROUTES {
+        route("GET", path, inspection::file_route(name));
+    }
+    route(
+        "GET",
+        "/v1/captures/{id}/relight.png",
+        get(inspection::relight),
+    );
     route(
         "GET",
         "/v1/captures/{id}/rig_model.json",

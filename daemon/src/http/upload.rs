@@ -14,6 +14,8 @@
 //! solver                 optional text: a solver name (GET /v1/rig lists them)
 //! tag                    optional text: the tag of the stored capture (format=json)
 //! ```
+//! With `format=json`, `?inspect=true|false` asks for the inspection outputs of the kept
+//! capture (albedo, curvature, defects; default: the daemon's `[inspection] enabled`).
 //! The answer is chosen by `?format=` or else `Accept`: `npy` (`application/x-npy`, the
 //! default), `png` (`image/png`, the 8-bit view), or `json` (`application/json`): the stack
 //! and its normal map are then kept as a capture (trigger `upload`) and the answer is 201
@@ -39,7 +41,9 @@ use super::captures::{CaptureView, capture_url};
 use super::error::blocking;
 use super::files::{NPY, attach};
 use super::{AppError, AppState};
+use crate::capture::InspectionMeta;
 use crate::capture::Reconstruction;
+use crate::capture::inspection;
 use crate::store::{
     CaptureRequest, CaptureState, Failure, FailureKind, Quality, Timestamp, Trigger, validate_tag,
 };
@@ -55,6 +59,9 @@ pub(super) struct UploadParams {
     format: Option<String>,
     /// A solver name (the `solver` part wins).
     solver: Option<String>,
+    /// With `format=json`: compute the inspection outputs (default: the daemon's
+    /// `[inspection] enabled`).
+    inspect: Option<bool>,
 }
 
 /// What the client gets back.
@@ -325,7 +332,8 @@ pub(super) async fn reconstruct(
         }
         Format::Json => {
             let stack = kept.expect("kept for json");
-            keep(st, stack, r, solver, tag, took.as_millis() as u64).await
+            let inspect = params.inspect;
+            keep(st, stack, r, solver, tag, inspect, took.as_millis() as u64).await
         }
     }
 }
@@ -337,16 +345,30 @@ async fn keep(
     r: Reconstruction,
     solver: Option<String>,
     tag: Option<String>,
+    inspect: Option<bool>,
     reconstruct_ms: u64,
 ) -> Result<Response, AppError> {
     let store = st.scheduler().store().clone();
+    let config = st.scheduler().options().inspection.clone();
     let meta = blocking(move || {
         let request = CaptureRequest {
             tag,
             solver,
+            inspect,
             ..CaptureRequest::default()
         };
         let mut meta = store.create(request, Trigger::Upload)?;
+        let inspected = match inspection::run(&stack, &r, &config, inspect) {
+            Some(Ok(i)) => {
+                meta.inspection = Some(InspectionMeta::of(&i));
+                Some(i)
+            }
+            Some(Err(e)) => {
+                meta.inspection = Some(InspectionMeta::failed(e));
+                None
+            }
+            None => None,
+        };
         let written = (|| {
             store.write_stack(&mut meta, &stack, None, None)?;
             store.write_outputs(
@@ -354,10 +376,12 @@ async fn keep(
                 &r.normals,
                 &stack.mask,
                 r.depth.as_ref().zip(r.mesh.as_deref()),
+                inspected.as_ref(),
             )?;
             meta.quality = Quality {
                 object_pixels: Some(stack.mask_pixels() as u64),
                 solver: r.figures.clone(),
+                defects: inspected.as_ref().map(|i| i.summary.defect_count as u64),
                 ..Quality::default()
             };
             meta.versions.extend(r.versions.clone());

@@ -183,6 +183,7 @@ impl Server {
                 queue_size: config.queue_size,
                 capture_timeout: config.capture_timeout,
                 workers: config.workers,
+                inspection: config.inspection.clone(),
                 ..SchedulerOptions::default()
             },
         );

@@ -50,6 +50,9 @@ pub enum Error {
     /// The stack could not be written.
     #[error(transparent)]
     Stack(#[from] rig_diligent::Error),
+    /// The inspection files could not be written.
+    #[error("inspection files: {0}")]
+    Inspection(String),
     /// A catalogue cursor that this store did not make.
     #[error("invalid cursor {0:?}")]
     InvalidCursor(String),

@@ -234,6 +234,9 @@ pub struct Quality {
     /// mean depth per round).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lighting: Option<rig_solve::nearfield::Report>,
+    /// Defects the inspection found, when the capture was inspected.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub defects: Option<u64>,
 }
 
 /// Shape of the stored stack.
@@ -284,6 +287,9 @@ pub struct CaptureMeta {
     /// `meta.json` not included). Anything else in the folder is not part of the capture.
     #[serde(default)]
     pub files: Vec<String>,
+    /// The inspection's units, figures and files, or why it failed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inspection: Option<crate::capture::InspectionMeta>,
 }
 
 impl CaptureMeta {
@@ -304,6 +310,7 @@ impl CaptureMeta {
             versions,
             stack: None,
             files: Vec::new(),
+            inspection: None,
         }
     }
 

@@ -266,6 +266,7 @@ impl Store {
         normals: &NormalMap,
         mask: &Array2<bool>,
         depth: Option<(&Array2<f32>, &[u8])>,
+        inspection: Option<&rig_solve::inspect::Inspection>,
     ) -> Result<()> {
         let dir = self.folder_of(&meta.id);
         if !dir.is_dir() {
@@ -287,6 +288,12 @@ impl Store {
                 rig_diligent::npy::write_map(&tmp.join(DEPTH_NPY), d)?;
                 fs::write(tmp.join(MESH_PLY), mesh)
                     .map_err(|e| Error::io(tmp.join(MESH_PLY), e))?;
+            }
+            if let Some(i) = inspection {
+                names.extend(
+                    i.write_to(&tmp, mask)
+                        .map_err(|e| Error::Inspection(e.to_string()))?,
+                );
             }
             atomic::sync_tree(&tmp)?;
             for name in names.iter() {

@@ -56,6 +56,10 @@ pub struct CaptureRequest {
     /// Whether to compute the normal map (default true); false stores the frames only.
     #[serde(default = "yes")]
     pub reconstruct: bool,
+    /// Whether to compute the inspection outputs (albedo, curvature, defects); none means
+    /// the daemon's `[inspection] enabled`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inspect: Option<bool>,
 }
 
 fn yes() -> bool {
@@ -71,6 +75,7 @@ impl Default for CaptureRequest {
             tag: None,
             solver: None,
             reconstruct: true,
+            inspect: None,
         }
     }
 }

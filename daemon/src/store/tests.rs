@@ -44,7 +44,7 @@ fn finished(store: &Store, tag: &str) -> CaptureMeta {
     m.state = CaptureState::Reconstructing;
     store.save(&m).unwrap();
     store
-        .write_outputs(&mut m, &normals(), &stack().mask, None)
+        .write_outputs(&mut m, &normals(), &stack().mask, None, None)
         .unwrap();
     m.state = CaptureState::Done;
     store.save(&m).unwrap();
@@ -125,7 +125,7 @@ fn capture_killed_mid_write_is_reported_failed_and_not_served() {
         c.state = CaptureState::Reconstructing;
         store.save(&c).unwrap();
         store
-            .write_outputs(&mut c, &normals(), &stack().mask, None)
+            .write_outputs(&mut c, &normals(), &stack().mask, None, None)
             .unwrap();
         let mut c_done = c.clone();
         c_done.state = CaptureState::Done;

@@ -21,6 +21,7 @@ mod cli_leds;
 mod handshake;
 mod http_api;
 mod http_events;
+mod http_inspection;
 mod http_serve_bin;
 mod http_sim_sequencer;
 mod http_upload;

@@ -31,7 +31,13 @@ fn render(dir: &Path, scene: &str, lights: &str, size: usize) {
 
 /// `rigd reconstruct DIR --solver S [--subset N]`'s normal.npy.
 fn offline(dir: &Path, out: &Path, solver: SolverKind, subset: Option<usize>) -> Array3<f32> {
-    let args = Args {
+    let report = reconstruct(&args(dir, out, solver, subset)).unwrap();
+    npy::read_normals(&report.normal_npy).unwrap()
+}
+
+/// The arguments of `rigd reconstruct DIR --out OUT --solver S [--subset N]`.
+fn args(dir: &Path, out: &Path, solver: SolverKind, subset: Option<usize>) -> Args {
+    Args {
         dir: dir.to_path_buf(),
         solver,
         lights: LightSelection::All,
@@ -43,9 +49,14 @@ fn offline(dir: &Path, out: &Path, solver: SolverKind, subset: Option<usize>) ->
         lighting: Lighting::Auto,
         max_rounds: 8,
         no_depth: false,
-    };
-    let report = reconstruct(&args).unwrap();
-    npy::read_normals(&report.normal_npy).unwrap()
+        inspect: false,
+        defect_threshold: None,
+        min_defect_height: None,
+        min_defect_area: None,
+        detrend_px: None,
+        curvature_px: None,
+        rim_px: None,
+    }
 }
 
 fn max_diff(a: &Array3<f32>, b: &Array3<f32>) -> f32 {
@@ -84,4 +95,31 @@ fn offline_and_daemon_give_the_same_normals() {
     let daemon = set.reconstruct(&stack, None).unwrap();
     let d = max_diff(&one_pass, &daemon.normals);
     assert!(d > 1e-3, "one pass and subsets agree to {d}");
+}
+
+#[test]
+fn reconstruct_inspect_writes_the_inspection_files_and_finds_the_plate_defects() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("plate");
+    render(&dir, "defect-plate", "rig16", 128);
+    let out = tmp.path().join("out");
+    let mut a = args(&dir, &out, SolverKind::Ls, None);
+    a.inspect = true;
+    a.defect_threshold = Some(6.0);
+    let report = reconstruct(&a).unwrap();
+    let summary = report.inspection.expect("inspected");
+    assert_eq!(summary.length_unit, "mm");
+    assert_eq!(summary.options.threshold, 6.0);
+    for (name, _) in rig_solve::inspect::files::FILES {
+        assert!(out.join(name).is_file(), "no {name}");
+    }
+    let doc: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("defects.json")).unwrap()).unwrap();
+    let defects = doc["defects"].as_array().unwrap();
+    assert_eq!(defects.len(), summary.defect_count);
+    // Eight carved defects; the deepest ones at least, all dents.
+    assert!((6..=12).contains(&defects.len()), "{defects:?}");
+    assert!(defects.iter().all(|d| d["kind"] == "dent"), "{defects:?}");
+    let curvature = npy::read_channels(&out.join("curvature.npy")).unwrap();
+    assert_eq!(curvature.dim(), (128, 128, 2));
 }

@@ -14,6 +14,7 @@ pub const BUILTIN: &[&str] = &[
     "blobby",
     "dark-blobby",
     "steel-plate",
+    "defect-plate",
     "relief",
     "lathe",
     "bowl",
@@ -108,6 +109,40 @@ fn steel_plate() -> Sculpture {
     }
 }
 
+/// Depths of the `defect-plate` scene's defects, mm: one dent and one scratch each.
+pub const DEFECT_DEPTHS_MM: [f32; 4] = [0.025, 0.05, 0.1, 0.2];
+
+/// A plate with a dent (1.5 mm radius) and a scratch (0.5 mm half width, 7.2 mm long) of
+/// each depth of [`DEFECT_DEPTHS_MM`], features in that order (dent, scratch per depth):
+/// known defects for measuring detection.
+fn defect_plate() -> Sculpture {
+    let mut features = Vec::new();
+    for (i, &depth) in DEFECT_DEPTHS_MM.iter().enumerate() {
+        let x = -12.0 + 8.0 * i as f32;
+        features.push(Feature::Dent {
+            at: [x, 7.0],
+            radius: 1.5,
+            depth,
+        });
+        features.push(Feature::Groove {
+            from: [x - 2.0, -9.0],
+            to: [x + 2.0, -3.0],
+            width: 0.5,
+            depth,
+            sharp: true,
+        });
+    }
+    Sculpture {
+        center: [0.0, 0.0, 0.0],
+        base: Base::Plate {
+            half: [18.0, 16.0],
+            thickness: 2.0,
+            corner: 3.0,
+        },
+        features,
+    }
+}
+
 /// The built-in scene `name`.
 pub fn builtin(name: &str) -> Option<SceneFile> {
     let scene = |about: &str, table: Option<&str>, objects: Vec<ObjectSpec>| SceneFile {
@@ -182,6 +217,14 @@ pub fn builtin(name: &str) -> Option<SceneFile> {
             Some("black-rubber"),
             vec![obj("polished-steel", Shape::Sculpture(steel_plate()))],
         ),
+        "defect-plate" => SceneFile {
+            fov_mm: 40.0,
+            ..scene(
+                "polished steel with dents and scratches 0.025-0.2 mm deep: defect detection",
+                Some("black-rubber"),
+                vec![obj("polished-steel", Shape::Sculpture(defect_plate()))],
+            )
+        },
         "relief" => scene(
             "a terracotta relief: grooves, dents, terraces",
             Some("grey-matte"),

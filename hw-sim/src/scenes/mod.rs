@@ -30,7 +30,7 @@ use serde::de::Error as _;
 use serde::{Deserialize, Deserializer, Serialize};
 
 mod builtin;
-pub use builtin::{BUILTIN, builtin};
+pub use builtin::{BUILTIN, DEFECT_DEPTHS_MM, builtin};
 
 use crate::render::material::{self, MaterialMap};
 use crate::render::rng::Rng;

@@ -63,10 +63,10 @@ fn the_shipped_network_on_the_ball() {
     }
 }
 
-// Measured 4.612, 16.244 and 4.758 degrees with the cpu32 weights of 2026-12-18 (width 32,
-// contract v2, 16 images; the run's best validation checkpoint, step 1500; model/README.md);
+// Measured 3.134, 16.901 and 2.753 degrees with the cpu32 weights of 2026-12-18 (width 32,
+// contract v2, 16 images; the run's best validation checkpoint, step 3000; model/README.md);
 // least squares gives 4.05 and 3.78 (`classical_ball.rs`). Trained on 16 images, the network
 // is far off in one pass over 96: the daemon's default is subsets of 16.
-const CNN_16_BOUND: f64 = 4.7;
-const CNN_96_BOUND: f64 = 16.5;
-const CNN_96_SUBSETS_BOUND: f64 = 4.9;
+const CNN_16_BOUND: f64 = 3.25;
+const CNN_96_BOUND: f64 = 17.0;
+const CNN_96_SUBSETS_BOUND: f64 = 2.85;

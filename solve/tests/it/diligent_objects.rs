@@ -57,7 +57,7 @@ fn cnn() -> Cnn {
 }
 
 // Measured 2026-12-18 (bench/diligent.sh, the same figures on this test's build); the
-// network is the shipped cpu32 model with its default subsets of 16 images.
+// network is the shipped cpu32 model (step 3000) with its default subsets of 16 images.
 const LS_96: [f64; 10] = [
     4.09, 8.76, 9.83, 8.53, 15.86, 14.90, 18.55, 19.86, 26.67, 31.57,
 ];
@@ -65,7 +65,7 @@ const ROBUST_96: [f64; 10] = [
     2.62, 7.08, 8.11, 5.88, 13.52, 10.02, 14.06, 15.27, 24.20, 29.43,
 ];
 const CNN_96: [f64; 10] = [
-    4.86, 9.11, 10.61, 9.08, 13.89, 15.07, 15.87, 14.35, 22.21, 22.37,
+    2.91, 7.58, 8.96, 7.84, 12.43, 12.96, 14.00, 12.27, 17.90, 19.35,
 ];
 const LS_16: [f64; 10] = [
     4.37, 9.10, 10.24, 8.96, 16.22, 15.21, 18.70, 19.84, 26.63, 31.45,
@@ -74,7 +74,7 @@ const ROBUST_16: [f64; 10] = [
     2.89, 7.27, 8.67, 6.15, 14.91, 10.59, 15.08, 16.36, 25.99, 30.95,
 ];
 const CNN_16: [f64; 10] = [
-    4.69, 9.22, 10.57, 9.41, 13.64, 14.83, 15.38, 15.04, 21.80, 22.60,
+    3.37, 7.85, 9.43, 8.62, 12.49, 13.20, 13.66, 13.11, 17.50, 19.64,
 ];
 
 /// Least squares and the robust fit per object, and the robust fit better on average.

@@ -6,6 +6,7 @@ mod cnn_ball;
 mod cnn_contract;
 mod cnn_v2;
 mod diligent_objects;
+mod inspect_sim;
 mod nearfield_sim;
 mod preprocess_fixture;
 mod support;

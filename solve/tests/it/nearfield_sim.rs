@@ -3,23 +3,13 @@
 //! integrated depth against the renderer's `depth_gt`.
 
 use rig_diligent::{ErrorStats, Stack};
-use rig_sim::lightset::LightSet;
-use rig_sim::render::{RenderOptions, Sensor};
-use rig_sim::render_cmd::{self, RenderJob, RenderOutput};
+use rig_sim::render_cmd::RenderOutput;
 use rig_sim::scenes::SceneFile;
 use rig_solve::nearfield::{self, Lighting, Options};
 use rig_solve::{Classical, Solver};
 
 fn render(scene: &str, size: usize) -> RenderOutput {
-    render_cmd::render(&RenderJob {
-        world: SceneFile::load(scene).unwrap().build().unwrap(),
-        lights: LightSet::load("rig16").unwrap(),
-        size,
-        sensor: Sensor::preset("mv12").unwrap(),
-        exposure_s: 0.01,
-        seed: 7,
-        options: RenderOptions::default(),
-    })
+    crate::support::render_rig16(&SceneFile::load(scene).unwrap(), size)
 }
 
 fn error(out: &RenderOutput, stack: &Stack, n: &rig_diligent::NormalMap) -> f64 {

@@ -1,9 +1,14 @@
-//! What several test files share: the real DiLiGenT ball, read once.
+//! What several test files share: the real DiLiGenT ball, read once; rig-sim renders under
+//! the rig's near LEDs.
 
 use std::sync::OnceLock;
 
 use rig_diligent::folder::read_ground_truth;
 use rig_diligent::{NormalMap, Stack};
+use rig_sim::lightset::LightSet;
+use rig_sim::render::{RenderOptions, Sensor};
+use rig_sim::render_cmd::{self, RenderJob, RenderOutput};
+use rig_sim::scenes::SceneFile;
 
 /// The ball's stack and true normals, or `None` (the calling test is skipped) when the data
 /// is absent; see `rig_diligent::testdata`.
@@ -15,4 +20,18 @@ pub fn ball() -> Option<&'static (Stack, NormalMap)> {
         let gt = read_ground_truth(&dir).unwrap().unwrap();
         (stack, gt)
     }))
+}
+
+/// `scene` rendered under rig16's near LEDs at `size` pixels (mv12 sensor, 10 ms, seed 7:
+/// the bench's settings), with its truth.
+pub fn render_rig16(scene: &SceneFile, size: usize) -> RenderOutput {
+    render_cmd::render(&RenderJob {
+        world: scene.build().unwrap(),
+        lights: LightSet::load("rig16").unwrap(),
+        size,
+        sensor: Sensor::preset("mv12").unwrap(),
+        exposure_s: 0.01,
+        seed: 7,
+        options: RenderOptions::default(),
+    })
 }

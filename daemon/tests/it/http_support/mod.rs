@@ -12,7 +12,7 @@ use axum::body::{Body, Bytes};
 use axum::http::{HeaderMap, Method, Request, StatusCode, header};
 use http_body_util::BodyExt;
 use rigd::capture::fake::{FakeReconstructor, FakeSequencer};
-use rigd::capture::{Event, Scheduler, SchedulerOptions};
+use rigd::capture::{Event, Reconstructor, Scheduler, SchedulerOptions};
 use rigd::http::{AppState, HttpOptions, StaticRig, app};
 use rigd::store::{CaptureId, CaptureMeta, CaptureState, Store};
 use serde_json::Value;
@@ -82,9 +82,19 @@ impl Api {
         sopts: SchedulerOptions,
         hopts: HttpOptions,
     ) -> Api {
+        Api::with_reconstructor(seq, Arc::new(rec), sopts, hopts).await
+    }
+
+    /// The API over the fake rig and any solver (the daemon's own `SolverSet`, say).
+    pub async fn with_reconstructor(
+        seq: FakeSequencer,
+        rec: Arc<dyn Reconstructor>,
+        sopts: SchedulerOptions,
+        hopts: HttpOptions,
+    ) -> Api {
         let dir = tempfile::tempdir().unwrap();
         let (store, _) = Store::open(dir.path()).unwrap();
-        let sched = Scheduler::start(Arc::new(store), Arc::new(seq), Arc::new(rec), sopts);
+        let sched = Scheduler::start(Arc::new(store), Arc::new(seq), rec, sopts);
         let rig = StaticRig::fake();
         let state = AppState::new(sched.clone(), rig.clone(), hopts);
         Api {

@@ -1,0 +1,100 @@
+//! Inspection after reconstruction ([`rig_solve::inspect`]): whether a capture gets it (the
+//! configuration's default, the request's `inspect` over it) and the outcome recorded in
+//! `meta.json`. A failed inspection never fails the capture: its normals are kept and the
+//! error is recorded.
+
+use std::collections::BTreeMap;
+
+use rig_diligent::Stack;
+use rig_solve::inspect::{self, Inspection, Options};
+use serde::de::Error as _;
+use serde::{Deserialize, Deserializer, Serialize};
+
+use super::Reconstruction;
+
+/// The `[inspection]` table of `rigd.toml`: `enabled` and the [`Options`] keys.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct InspectionConfig {
+    /// Inspect every capture unless its request says `"inspect": false`.
+    pub enabled: bool,
+    /// How.
+    #[serde(flatten)]
+    pub options: Options,
+}
+
+impl<'de> Deserialize<'de> for InspectionConfig {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        // `enabled` beside the options' own keys, which keep `deny_unknown_fields` (serde's
+        // flatten would lose it).
+        let mut t = toml::Table::deserialize(d)?;
+        let enabled = match t.remove("enabled") {
+            None => false,
+            Some(toml::Value::Boolean(b)) => b,
+            Some(v) => {
+                return Err(D::Error::custom(format!(
+                    "enabled: expected true or false, found {v}"
+                )));
+            }
+        };
+        let options = Options::deserialize(toml::Value::Table(t)).map_err(D::Error::custom)?;
+        options.validate().map_err(D::Error::custom)?;
+        Ok(InspectionConfig { enabled, options })
+    }
+}
+
+/// What `meta.json` records of a capture's inspection.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct InspectionMeta {
+    /// Units, figures and the options used; none when it failed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub summary: Option<inspect::Summary>,
+    /// Why there is no inspection, when it failed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// Each inspection file and what it holds.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub files: BTreeMap<String, String>,
+}
+
+impl InspectionMeta {
+    /// The record of a finished inspection.
+    pub fn of(i: &Inspection) -> Self {
+        InspectionMeta {
+            summary: Some(i.summary.clone()),
+            error: None,
+            files: inspect::files::FILES
+                .iter()
+                .map(|(n, what)| ((*n).to_owned(), (*what).to_owned()))
+                .collect(),
+        }
+    }
+
+    /// The record of a failed one.
+    pub fn failed(error: String) -> Self {
+        InspectionMeta {
+            summary: None,
+            error: Some(error),
+            files: BTreeMap::new(),
+        }
+    }
+}
+
+/// Inspects `r` when `asked` (the request's choice) or else `config` says so; `None` when
+/// not wanted. Needs the depth and lighting report the reconstruction made.
+pub fn run(
+    stack: &Stack,
+    r: &Reconstruction,
+    config: &InspectionConfig,
+    asked: Option<bool>,
+) -> Option<Result<Inspection, String>> {
+    if !asked.unwrap_or(config.enabled) {
+        return None;
+    }
+    Some(match (&r.depth, &r.lighting) {
+        (Some(depth), Some(report)) => {
+            inspect::inspect(stack, &r.normals, depth, report, &config.options)
+                .map_err(|e| e.to_string())
+        }
+        _ => Err("the solver gave no depth to inspect".into()),
+    })
+}

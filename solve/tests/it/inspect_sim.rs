@@ -1,0 +1,299 @@
+//! Inspection on rig-sim renders with known defects: dents and scratches of several depths
+//! carved into a plate, found by the defect map of least squares and the CNN under near and
+//! distant lighting; albedo and curvature of a matte sphere against the truth.
+//!
+//! The truth of each defect is its footprint: the pixels whose true surface point lies
+//! within the dent's radius or the groove's half width. A found defect is a true positive
+//! when it touches a footprint; a defect is detected when a found one touches it.
+
+use rig_diligent::rig_model::CameraModel;
+use rig_sim::render::Shape;
+use rig_sim::render::relief::Feature;
+use rig_sim::render_cmd::RenderOutput;
+use rig_sim::scenes::{MaterialSpec, SceneFile, ShapeSpec};
+use rig_solve::inspect::{self, Options as InspectOptions};
+use rig_solve::nearfield::{self, Lighting, Options};
+use rig_solve::{Classical, Solver};
+
+use crate::support::render_rig16;
+
+/// Depths (mm) of the carved defects; each depth gets one dent and one scratch.
+pub const DEPTHS_MM: [f32; 4] = rig_sim::scenes::DEFECT_DEPTHS_MM;
+
+/// The built-in `defect-plate` in `material`, and its features in order (dent, scratch per
+/// depth of [`DEPTHS_MM`]).
+pub fn defect_plate(material: &str) -> (SceneFile, Vec<Feature>) {
+    let mut scene = SceneFile::load("defect-plate").unwrap();
+    scene.objects[0].material = MaterialSpec::Preset(material.into());
+    let ShapeSpec::Exact(Shape::Sculpture(plate)) = &scene.objects[0].shape else {
+        panic!("defect-plate is a sculpture");
+    };
+    let features = plate.features.clone();
+    assert_eq!(features.len(), 2 * DEPTHS_MM.len());
+    (scene, features)
+}
+
+/// Each feature's footprint: the object pixels whose true surface point lies on it.
+pub fn footprints(out: &RenderOutput, features: &[Feature]) -> Vec<Vec<(usize, usize)>> {
+    let camera: &CameraModel = &out.stack.rig.as_ref().expect("a rig16 render").camera;
+    let depth = out.depth_along_axis();
+    features
+        .iter()
+        .map(|f| {
+            out.stack
+                .mask
+                .indexed_iter()
+                .filter(|(_, m)| **m)
+                .filter(|((y, x), _)| {
+                    let p = camera.point(*y as f64, *x as f64, f64::from(depth[[*y, *x]]));
+                    let (px, py) = (p[0] as f32, p[1] as f32);
+                    match f {
+                        Feature::Dent { at, radius, .. } => {
+                            (px - at[0]).hypot(py - at[1]) < *radius
+                        }
+                        Feature::Groove {
+                            from, to, width, ..
+                        } => segment_distance([px, py], *from, *to) < *width,
+                        _ => false,
+                    }
+                })
+                .map(|(i, _)| i)
+                .collect()
+        })
+        .collect()
+}
+
+fn segment_distance(p: [f32; 2], a: [f32; 2], b: [f32; 2]) -> f32 {
+    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+    let t = (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / (dx * dx + dy * dy)).clamp(0.0, 1.0);
+    (p[0] - a[0] - t * dx).hypot(p[1] - a[1] - t * dy)
+}
+
+/// Detection figures of one run.
+#[derive(Debug)]
+pub struct Detection {
+    /// Per feature (dent, scratch per depth): found.
+    pub found: Vec<bool>,
+    /// Found defects that touch no footprint.
+    pub false_positives: usize,
+    /// Found defects.
+    pub reported: usize,
+}
+
+impl Detection {
+    pub fn precision(&self) -> f64 {
+        if self.reported == 0 {
+            return 1.0;
+        }
+        (self.reported - self.false_positives) as f64 / self.reported as f64
+    }
+}
+
+/// Reconstructs `out` with `solver` under `lighting`, inspects it and scores the defects.
+pub fn detect(
+    out: &RenderOutput,
+    features: &[Feature],
+    solver: &dyn Solver,
+    lighting: Lighting,
+) -> Detection {
+    let stack = &out.stack;
+    let rec = nearfield::reconstruct(
+        solver,
+        stack,
+        &Options {
+            lighting,
+            ..Options::default()
+        },
+    )
+    .unwrap();
+    let ins = inspect::inspect_reconstruction(stack, &rec, &InspectOptions::default()).unwrap();
+    if let Ok(dir) = std::env::var("RIG_INSPECT_DUMP") {
+        // Look at the maps: RIG_INSPECT_DUMP=/tmp/x cargo test ... inspect_sim
+        let dir = std::path::Path::new(&dir).join(format!("{}-{lighting}", solver.name()));
+        std::fs::create_dir_all(&dir).unwrap();
+        ins.write_to(&dir, &stack.mask).unwrap();
+        rig_diligent::png::write_normal_png(&dir.join("normal.png"), &rec.normals, &stack.mask)
+            .unwrap();
+    }
+    let feet = footprints(out, features);
+    // A footprint pixel or its 8 neighbours.
+    let (h, w) = stack.mask.dim();
+    let mut owner = ndarray::Array2::<Option<usize>>::from_elem((h, w), None);
+    for (i, f) in feet.iter().enumerate() {
+        for &(y, x) in f {
+            for dy in -1i32..=1 {
+                for dx in -1i32..=1 {
+                    let (yy, xx) = (y as i32 + dy, x as i32 + dx);
+                    if yy >= 0 && xx >= 0 && (yy as usize) < h && (xx as usize) < w {
+                        owner[[yy as usize, xx as usize]] = Some(i);
+                    }
+                }
+            }
+        }
+    }
+    let mut found = vec![false; features.len()];
+    let mut false_positives = 0;
+    // Label pixels by defect through the bounding boxes and the defective map.
+    for d in &ins.defects.defects {
+        let [c0, r0, c1, r1] = d.bbox_px;
+        let mut hit = false;
+        for y in r0..=r1 {
+            for x in c0..=c1 {
+                if ins.defects.defective[[y, x]]
+                    && let Some(i) = owner[[y, x]]
+                {
+                    found[i] = true;
+                    hit = true;
+                }
+            }
+        }
+        if !hit {
+            false_positives += 1;
+        }
+    }
+    Detection {
+        found,
+        false_positives,
+        reported: ins.defects.defects.len(),
+    }
+}
+
+fn table(name: &str, d: &Detection) -> String {
+    let per: Vec<String> = DEPTHS_MM
+        .iter()
+        .enumerate()
+        .map(|(i, depth)| {
+            format!(
+                "{depth} mm dent {} scratch {}",
+                u8::from(d.found[2 * i]),
+                u8::from(d.found[2 * i + 1])
+            )
+        })
+        .collect();
+    format!(
+        "{name}: {} | reported {} false {} precision {:.2}",
+        per.join(", "),
+        d.reported,
+        d.false_positives,
+        d.precision()
+    )
+}
+
+#[test]
+fn least_squares_finds_the_deep_defects_of_a_matte_plate_and_little_else() {
+    let (scene, features) = defect_plate("grey-matte");
+    let out = render_rig16(&scene, 128);
+    let near = detect(&out, &features, &Classical::least_squares(), Lighting::Near);
+    eprintln!("{}", table("grey-matte ls near", &near));
+    // Every defect of 0.1 mm and deeper, dents and scratches.
+    for i in 4..8 {
+        assert!(near.found[i], "feature {i} missed: {near:?}");
+    }
+    assert!(near.precision() >= 0.8, "{near:?}");
+}
+
+/// Measured (128 px, mv12, seed 7), found / reported / false per run, all eight defects
+/// (0.025-0.2 mm) found unless said: grey-matte ls near 8/8/0, distant 8/8/0; cnn near
+/// 8/9/0, distant 7/10/0 (misses the 0.025 mm scratch); polished-steel ls near 8/10/2,
+/// distant 8/10/2; cnn near 8/9/1, distant 8/12/2.
+#[test]
+fn detection_by_solver_lighting_and_material() {
+    let cnn = rig_solve::load_cnn(None, &rig_solve::CnnOptions::default())
+        .unwrap()
+        .expect("the shipped model");
+    for material in ["grey-matte", "polished-steel"] {
+        let (scene, features) = defect_plate(material);
+        let out = render_rig16(&scene, 128);
+        for (solver, name) in [
+            (&Classical::least_squares() as &dyn Solver, "ls"),
+            (&cnn as &dyn Solver, "cnn"),
+        ] {
+            for lighting in [Lighting::Near, Lighting::Distant] {
+                let d = detect(&out, &features, solver, lighting);
+                let what = format!("{material} {name} {lighting}");
+                eprintln!("{}", table(&what, &d));
+                // Every defect of 0.05 mm and deeper, dents and scratches.
+                for (i, found) in d.found.iter().enumerate().skip(2) {
+                    assert!(found, "{what}: feature {i} missed: {d:?}");
+                }
+                assert!(d.precision() >= 0.75, "{what}: {d:?}");
+            }
+        }
+    }
+}
+
+/// Measured (96 px, mv12, seed 7, near lighting, the centre half of the disc): albedo
+/// spread 0.94 % (ls) and 3.3 % (cnn, width-32 model) of its mean, cnn/ls albedo 1.035;
+/// mean curvature x R 0.92 (ls), 1.22 (cnn): the curvature is only as good as the normals.
+#[test]
+fn albedo_and_curvature_of_a_matte_sphere_match_the_truth() {
+    let out = render_rig16(&SceneFile::load("lambertian-sphere").unwrap(), 96);
+    let stack = &out.stack;
+    let cnn = rig_solve::load_cnn(None, &rig_solve::CnnOptions::default())
+        .unwrap()
+        .expect("the shipped model");
+    let mut means = Vec::new();
+    // Per solver: the albedo's relative spread and the |H R - 1| it may reach.
+    for (solver, spread, curvature) in [
+        (&Classical::least_squares() as &dyn Solver, 0.02, 0.15),
+        (&cnn as &dyn Solver, 0.05, 0.35),
+    ] {
+        let rec = nearfield::reconstruct(solver, stack, &Options::default()).unwrap();
+        let ins = inspect::inspect_reconstruction(stack, &rec, &InspectOptions::default()).unwrap();
+        // The centre half of the disc (radius 25 mm): slopes moderate, lit by every LED.
+        let depth = out.depth_along_axis();
+        let camera = &stack.rig.as_ref().unwrap().camera;
+        let central: Vec<(usize, usize)> = stack
+            .mask
+            .indexed_iter()
+            .filter(|(_, m)| **m)
+            .map(|(i, _)| i)
+            .filter(|&(y, x)| {
+                let p = camera.point(y as f64, x as f64, f64::from(depth[[y, x]]));
+                p[0].hypot(p[1]) < 12.5
+            })
+            .collect();
+        let grey: Vec<f64> = central
+            .iter()
+            .map(|&(y, x)| {
+                (0..3)
+                    .map(|c| f64::from(ins.albedo[[y, x, c]]))
+                    .sum::<f64>()
+                    / 3.0
+            })
+            .collect();
+        let mean = grey.iter().sum::<f64>() / grey.len() as f64;
+        let sd = (grey.iter().map(|g| (g - mean).powi(2)).sum::<f64>() / grey.len() as f64).sqrt();
+        let h = central
+            .iter()
+            .map(|&(y, x)| f64::from(ins.curvature[[y, x, 0]]))
+            .sum::<f64>()
+            / central.len() as f64;
+        eprintln!(
+            "{}: albedo {mean:.4} +- {:.2} %, mean curvature x R {:.3}, {} defects",
+            solver.name(),
+            100.0 * sd / mean,
+            h * 25.0,
+            ins.defects.defects.len()
+        );
+        assert!(
+            sd / mean < spread,
+            "{}: albedo varies {sd} of {mean}",
+            solver.name()
+        );
+        assert!(
+            (h * 25.0 - 1.0).abs() < curvature,
+            "{}: H R = {}",
+            solver.name(),
+            h * 25.0
+        );
+        assert!(
+            ins.defects.defects.is_empty(),
+            "a clean sphere has no defects"
+        );
+        assert_eq!(ins.summary.length_unit, "mm");
+        means.push(mean);
+    }
+    // The CNN path's albedo (fitted to its normals) agrees with least squares' own.
+    assert!((means[1] / means[0] - 1.0).abs() < 0.06, "{means:?}");
+}
