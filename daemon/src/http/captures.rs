@@ -62,6 +62,9 @@ impl<'a> CaptureView<'a> {
                 links.insert(link, format!("{base}/{name}"));
             }
         }
+        if has(rig_solve::inspect::files::ALBEDO_NPY) {
+            links.insert("albedo_exr", format!("{base}/albedo.exr"));
+        }
         if has(crate::store::NORMAL_NPY) {
             links.insert("relight", format!("{base}/relight.png"));
         }

@@ -13,7 +13,7 @@ use serde::Deserialize;
 
 use super::captures::capture_id;
 use super::error::blocking;
-use super::files::{NPY, attach, resolve, serve};
+use super::files::{EXR, NPY, attach, encode_exr, resolve, serve};
 use super::{AppError, AppState};
 use crate::store::NORMAL_NPY;
 
@@ -71,6 +71,26 @@ pub(super) fn file_route(name: &'static str) -> MethodRouter<AppState> {
             serve(st, path, name, media_type(name), name).await
         },
     )
+}
+
+/// `GET /v1/captures/{id}/albedo.exr`: the albedo as float32 OpenEXR (R, G, B), made from
+/// `albedo.npy` on request.
+pub(super) async fn albedo_exr(
+    State(st): State<AppState>,
+    path: Result<Path<String>, PathRejection>,
+) -> Result<Response, AppError> {
+    let id = capture_id(path)?;
+    let (meta, p) = resolve(&st, id, ALBEDO_NPY).await?;
+    let bytes = blocking(move || {
+        let a = rig_diligent::npy::read_channels(&p).map_err(AppError::internal)?;
+        encode_exr(&a).map_err(AppError::internal)
+    })
+    .await?;
+    let mut resp = bytes.into_response();
+    resp.headers_mut()
+        .insert(header::CONTENT_TYPE, HeaderValue::from_static(EXR));
+    attach(resp.headers_mut(), &format!("{}-albedo.exr", meta.id));
+    Ok(resp)
 }
 
 /// The query of `relight.png`: a direction toward the light as `light=x,y,z` (the

@@ -210,6 +210,10 @@ pub fn document() -> Value {
             json!({ "get": file_op(&summary, super::inspection::media_type(name)) }),
         );
     }
+    paths.insert(
+        "/v1/captures/{id}/albedo.exr".into(),
+        json!({ "get": file_op("The albedo as float32 OpenEXR, R G B (made from albedo.npy on request; inspected captures only).", "image/x-exr") }),
+    );
     let mut relight = file_op(
         "The part shaded from its normals and albedo (uniform grey without an inspection) for a distant light: albedo * max(n . l, 0), 8-bit sRGB on the albedo view's scale.",
         "image/png",

@@ -76,6 +76,11 @@ fn table(opts: &HttpOptions) -> (Router<AppState>, Vec<Route>) {
     }
     route(
         "GET",
+        "/v1/captures/{id}/albedo.exr",
+        get(inspection::albedo_exr),
+    );
+    route(
+        "GET",
         "/v1/captures/{id}/relight.png",
         get(inspection::relight),
     );

@@ -99,6 +99,15 @@ async fn an_inspected_capture_serves_albedo_curvature_and_defects() {
     let mean = sum / f64::from(n);
     assert!((mean - 0.8).abs() < 0.02, "albedo {mean}");
 
+    let e = api.get(&format!("/v1/captures/{id}/albedo.exr")).await;
+    assert_eq!(e.status, StatusCode::OK);
+    assert_eq!(e.header(header::CONTENT_TYPE).unwrap(), "image/x-exr");
+    assert_eq!(
+        &e.body[..4],
+        &[0x76, 0x2f, 0x31, 0x01],
+        "the OpenEXR magic number"
+    );
+
     let d = api.get(&format!("/v1/captures/{id}/defects.json")).await;
     assert_eq!(d.status, StatusCode::OK);
     let doc = d.json();
@@ -149,11 +158,11 @@ async fn the_configuration_decides_unless_the_request_says() {
         off.inspection.is_none() && off.quality.defects.is_none(),
         "{off:?}"
     );
-    let r = api
-        .get(&format!("/v1/captures/{}/albedo.npy", off.id))
-        .await;
-    assert_eq!(r.status, StatusCode::NOT_FOUND);
-    assert_eq!(r.code(), "no_such_file");
+    for name in ["albedo.npy", "albedo.exr"] {
+        let r = api.get(&format!("/v1/captures/{}/{name}", off.id)).await;
+        assert_eq!(r.status, StatusCode::NOT_FOUND, "{name}");
+        assert_eq!(r.code(), "no_such_file");
+    }
     // Relighting needs only the normals: uniform grey albedo without an inspection.
     let r = api
         .get(&format!("/v1/captures/{}/relight.png", off.id))
