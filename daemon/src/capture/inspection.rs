@@ -79,6 +79,26 @@ impl InspectionMeta {
     }
 }
 
+/// Records `outcome` (of [`run`]) in `meta`: its `inspection` and `quality.defects`; returns
+/// the inspection to store, if there is one. A failure is logged and recorded, never more.
+pub fn record(
+    meta: &mut crate::store::CaptureMeta,
+    outcome: Option<Result<Inspection, String>>,
+) -> Option<Inspection> {
+    match outcome? {
+        Ok(i) => {
+            meta.quality.defects = Some(i.summary.defect_count as u64);
+            meta.inspection = Some(InspectionMeta::of(&i));
+            Some(i)
+        }
+        Err(e) => {
+            tracing::warn!(id = %meta.id, error = %e, "inspection failed; the normals are kept");
+            meta.inspection = Some(InspectionMeta::failed(e));
+            None
+        }
+    }
+}
+
 /// Inspects `r` when `asked` (the request's choice) or else `config` says so; `None` when
 /// not wanted. Needs the depth and lighting report the reconstruction made.
 pub fn run(

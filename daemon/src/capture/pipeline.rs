@@ -9,7 +9,7 @@ use tokio::sync::OwnedSemaphorePermit;
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 
-use super::inspection::{self, InspectionMeta};
+use super::inspection;
 use super::rig_loop::{error_chain, panic_message};
 use super::scheduler::Shared;
 use super::{BoxError, Captured};
@@ -153,9 +153,7 @@ pub(super) async fn after_capture(
     let result = tokio::task::spawn_blocking(move || {
         let r = rec.reconstruct(&s, solver.as_deref())?;
         // On the same worker: inspection is part of the reconstruction's cost.
-        let i = (r.normals.dim() == (s.height(), s.width(), 3))
-            .then(|| inspection::run(&s, &r, &inspection, asked))
-            .flatten();
+        let i = inspection::run(&s, &r, &inspection, asked);
         Ok::<_, BoxError>((r, i))
     })
     .await;
@@ -208,19 +206,7 @@ pub(super) async fn after_capture(
     meta.quality.solver = r.figures.clone();
     meta.quality.lighting = r.lighting.clone();
     meta.versions.extend(r.versions.clone());
-    let inspected = match inspected {
-        Some(Ok(i)) => {
-            meta.quality.defects = Some(i.summary.defect_count as u64);
-            meta.inspection = Some(InspectionMeta::of(&i));
-            Some(i)
-        }
-        Some(Err(e)) => {
-            tracing::warn!(id = %meta.id, error = %e, "inspection failed; the normals are kept");
-            meta.inspection = Some(InspectionMeta::failed(e));
-            None
-        }
-        None => None,
-    };
+    let inspected = inspection::record(&mut meta, inspected);
     if let Some(gt) = &ground_truth {
         match ErrorStats::compare(&r.normals, gt, &stack.mask) {
             Ok(e) => {

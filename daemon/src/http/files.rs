@@ -203,17 +203,35 @@ pub(super) async fn normal_exr(
     State(st): State<AppState>,
     path: Result<Path<String>, PathRejection>,
 ) -> Result<Response, AppError> {
+    serve_exr(st, path, NORMAL_NPY, "normal.exr").await
+}
+
+/// Serves the stored H x W x 3 `.npy` file `name` as float32 OpenEXR made on request,
+/// offered for download as `{id}-{download}`.
+pub(super) async fn serve_exr(
+    st: AppState,
+    path: Result<Path<String>, PathRejection>,
+    name: &str,
+    download: &str,
+) -> Result<Response, AppError> {
     let id = capture_id(path)?;
-    let (meta, p) = resolve(&st, id, NORMAL_NPY).await?;
+    let (meta, p) = resolve(&st, id, name).await?;
     let bytes = blocking(move || {
-        let n = rig_diligent::npy::read_normals(&p).map_err(AppError::internal)?;
-        encode_exr(&n).map_err(AppError::internal)
+        let a = rig_diligent::npy::read_channels(&p).map_err(AppError::internal)?;
+        if a.dim().2 != 3 {
+            return Err(AppError::internal(format!(
+                "{}: {:?} is not H x W x 3",
+                p.display(),
+                a.dim()
+            )));
+        }
+        encode_exr(&a).map_err(AppError::internal)
     })
     .await?;
     let mut resp = bytes.into_response();
     resp.headers_mut()
         .insert(header::CONTENT_TYPE, HeaderValue::from_static(EXR));
-    attach(resp.headers_mut(), &format!("{}-normal.exr", meta.id));
+    attach(resp.headers_mut(), &format!("{}-{download}", meta.id));
     Ok(resp)
 }
 

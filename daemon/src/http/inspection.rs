@@ -13,7 +13,7 @@ use serde::Deserialize;
 
 use super::captures::capture_id;
 use super::error::blocking;
-use super::files::{EXR, NPY, attach, encode_exr, resolve, serve};
+use super::files::{NPY, attach, resolve, serve, serve_exr};
 use super::{AppError, AppState};
 use crate::store::NORMAL_NPY;
 
@@ -79,18 +79,7 @@ pub(super) async fn albedo_exr(
     State(st): State<AppState>,
     path: Result<Path<String>, PathRejection>,
 ) -> Result<Response, AppError> {
-    let id = capture_id(path)?;
-    let (meta, p) = resolve(&st, id, ALBEDO_NPY).await?;
-    let bytes = blocking(move || {
-        let a = rig_diligent::npy::read_channels(&p).map_err(AppError::internal)?;
-        encode_exr(&a).map_err(AppError::internal)
-    })
-    .await?;
-    let mut resp = bytes.into_response();
-    resp.headers_mut()
-        .insert(header::CONTENT_TYPE, HeaderValue::from_static(EXR));
-    attach(resp.headers_mut(), &format!("{}-albedo.exr", meta.id));
-    Ok(resp)
+    serve_exr(st, path, ALBEDO_NPY, "albedo.exr").await
 }
 
 /// The query of `relight.png`: a direction toward the light as `light=x,y,z` (the

@@ -41,11 +41,10 @@ use super::captures::{CaptureView, capture_url};
 use super::error::blocking;
 use super::files::{NPY, attach};
 use super::{AppError, AppState};
-use crate::capture::InspectionMeta;
 use crate::capture::Reconstruction;
 use crate::capture::inspection;
 use crate::store::{
-    CaptureRequest, CaptureState, Failure, FailureKind, Quality, Timestamp, Trigger, validate_tag,
+    CaptureRequest, CaptureState, Failure, FailureKind, Timestamp, Trigger, validate_tag,
 };
 
 /// Most frames one upload may hold.
@@ -358,17 +357,10 @@ async fn keep(
             ..CaptureRequest::default()
         };
         let mut meta = store.create(request, Trigger::Upload)?;
-        let inspected = match inspection::run(&stack, &r, &config, inspect) {
-            Some(Ok(i)) => {
-                meta.inspection = Some(InspectionMeta::of(&i));
-                Some(i)
-            }
-            Some(Err(e)) => {
-                meta.inspection = Some(InspectionMeta::failed(e));
-                None
-            }
-            None => None,
-        };
+        meta.quality.object_pixels = Some(stack.mask_pixels() as u64);
+        meta.quality.solver = r.figures.clone();
+        let inspected =
+            inspection::record(&mut meta, inspection::run(&stack, &r, &config, inspect));
         let written = (|| {
             store.write_stack(&mut meta, &stack, None, None)?;
             store.write_outputs(
@@ -378,12 +370,6 @@ async fn keep(
                 r.depth.as_ref().zip(r.mesh.as_deref()),
                 inspected.as_ref(),
             )?;
-            meta.quality = Quality {
-                object_pixels: Some(stack.mask_pixels() as u64),
-                solver: r.figures.clone(),
-                defects: inspected.as_ref().map(|i| i.summary.defect_count as u64),
-                ..Quality::default()
-            };
             meta.versions.extend(r.versions.clone());
             meta.timings.reconstruct_ms = Some(reconstruct_ms);
             meta.state = CaptureState::Done;

@@ -174,8 +174,8 @@ pub fn inspect(
     // into the interior's low-pass: defects are found on the interior, detrended over it
     // alone; the map keeps the whole part's relief on the rim.
     let scored = filter::distance_to_outline(mask).mapv(|d| d > options.rim_px.max(0.5));
-    let (mut relief, _) = shape::detrended_height(depth, mask, options.detrend_sigma_px);
-    let (inner, _) = shape::detrended_height(depth, &scored, options.detrend_sigma_px);
+    let mut relief = shape::detrended_height(depth, mask, options.detrend_sigma_px);
+    let inner = shape::detrended_height(depth, &scored, options.detrend_sigma_px);
     relief.zip_mut_with(&scored, |r, s| *r = if *s { 0.0 } else { *r });
     relief += &inner;
     let defects = defects::find(

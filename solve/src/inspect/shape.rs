@@ -71,22 +71,17 @@ pub fn curvature(
 /// The height toward the camera (`-depth`) minus its low-pass (a local quadric fitted with
 /// Gaussian weights of `sigma` pixels, [`smooth_poly`], so that the part's own curvature
 /// is not relief): what is left is the local relief (scratches negative, bumps positive), in the
-/// depth's unit. Also returns the low-pass's coverage (see [`smooth`]): where it is small
-/// the pixel sits on the rim and its detrended height is biased.
-pub fn detrended_height(
-    depth: &Array2<f32>,
-    mask: &Array2<bool>,
-    sigma: f32,
-) -> (Array2<f32>, Array2<f32>) {
+/// depth's unit.
+pub fn detrended_height(depth: &Array2<f32>, mask: &Array2<bool>, sigma: f32) -> Array2<f32> {
     let height = depth.mapv(|d| -d);
-    let (low, cover) = smooth_poly(&height, mask, sigma, 2);
+    let (low, _) = smooth_poly(&height, mask, sigma, 2);
     let mut out = Array2::<f32>::zeros(depth.dim());
     for ((y, x), &m) in mask.indexed_iter() {
         if m {
             out[[y, x]] = height[[y, x]] - low[[y, x]];
         }
     }
-    (out, cover)
+    out
 }
 
 #[cfg(test)]
@@ -195,9 +190,8 @@ mod tests {
             let d2 = (r as f32 - 30.0).powi(2) + (c as f32 - 30.0).powi(2);
             100.0 + 0.02 * c as f32 + 0.05 * (-d2 / 8.0).exp()
         });
-        let (rel, cover) = detrended_height(&depth, &mask, 6.0);
+        let rel = detrended_height(&depth, &mask, 6.0);
         assert!(rel[[30, 30]] < -0.04, "{}", rel[[30, 30]]);
         assert!(rel[[30, 50]].abs() < 2e-3, "{}", rel[[30, 50]]);
-        assert!(cover[[30, 30]] > 0.99);
     }
 }
