@@ -4,20 +4,23 @@
 # with the near-field model of the render's rig_model.json; and the near-field depth's RMS
 # error against depth_gt.npy (mm, least squares).
 #   cargo build --release -p rigd -p rig-sim && bash bench/scenes.sh [--model M.onnx]
-# SIZE (default 96) sets the image side. Prints a Markdown table; renders go to
-# ${OUT:-/tmp/rig-scenes}.
+# SIZE (default 96) sets the image side; CAMERA=pinhole renders through a pinhole instead of
+# the orthographic camera, DISTANCE=D with the rig D mm above the table (rig16's own: 78; the
+# bench's pinhole table uses 110, where every part fills a third to four fifths of the
+# frame). Prints a Markdown table; renders go to ${OUT:-/tmp/rig-scenes}.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=${BIN:-target/release}
 OUT=${OUT:-/tmp/rig-scenes}
 SIZE=${SIZE:-96}
 MODEL=(); [ "${1:-}" = --model ] && MODEL=(--model "$2")
+CAM=(--camera "${CAMERA:-orthographic}"); [ -n "${DISTANCE:-}" ] && CAM+=(--distance-mm "$DISTANCE")
 mean() { sed -n 's/.*mean \([0-9.]*\) deg.*/\1/p'; }
 echo "| scene | ls distant | ls near | robust distant | robust near | cnn distant | cnn near | depth rms mm (ls near) | depth range mm |"
 echo "|---|---|---|---|---|---|---|---|---|"
 for sc in lathe steel-plate composed dark-blobby sphere lambertian-sphere blobby bowl relief; do
   d=$OUT/$sc
-  "$BIN/rig-sim" render --scene "$sc" --lights rig16 --size "$SIZE" --sensor mv12 --out "$d" >/dev/null
+  "$BIN/rig-sim" render --scene "$sc" --lights rig16 --size "$SIZE" --sensor mv12 "${CAM[@]}" --out "$d" >/dev/null
   row="| \`$sc\`"
   depth="?"
   for s in ls robust cnn; do

@@ -22,6 +22,7 @@
 //! | `scene` | `lathe` (any `rig-sim scenes` name, or a scene file) | `RIGD_SCENE` | `--scene` |
 //! | `[gpio]` | the pin map of `hw::lights::gpio::GpioConfig::default()` | | |
 //! | `[inspection]` | `enabled = false`; the keys of `rig_solve::inspect::Options` | | |
+//! | `[sim_camera]` | orthographic, 96 px, rig16 at 78 mm; `projection`, `distance_mm`, `focal_px`, `size` | | |
 //!
 //! `calibration` is a folder holding `light_directions.txt` and `light_intensities.txt`
 //! (what `rigd calibrate lights` and `rigd calibrate intensities` write), or one light file
@@ -49,6 +50,7 @@ pub use values::{ByteSize, CameraSpec, LightsSpec, MaskSpec, RobotListen};
 
 use crate::capture::InspectionConfig;
 use crate::hw::lights::gpio::GpioConfig;
+use crate::serve::sim::SimCameraSettings;
 use rig_solve::SolverKind;
 
 /// The simulated rig's scene unless configured.
@@ -93,6 +95,8 @@ pub struct Config {
     pub scene: String,
     /// Whether captures are inspected unless their request says, and how.
     pub inspection: InspectionConfig,
+    /// The simulated camera (`camera = sim`): projection, distance, focal length, size.
+    pub sim_camera: SimCameraSettings,
 }
 
 /// What went wrong loading the configuration; every message names its source.
@@ -216,6 +220,8 @@ struct Layer {
     scene: Option<String>,
     /// File only: a table.
     inspection: Option<InspectionConfig>,
+    /// File only: a table.
+    sim_camera: Option<SimCameraSettings>,
 }
 
 /// Each key's environment variable and flag (none: no flag).
@@ -309,6 +315,7 @@ impl Layer {
             mask: get(env, "mask", str::parse)?,
             gpio: None,
             inspection: None,
+            sim_camera: None,
             scene: get(env, "scene", |s| Ok(s.to_owned()))?,
         })
     }
@@ -333,6 +340,7 @@ impl Layer {
             mask: a.mask.clone(),
             gpio: None,
             inspection: None,
+            sim_camera: None,
             scene: a.scene.clone(),
         }
     }
@@ -377,6 +385,9 @@ impl Layer {
         if let Some(g) = &self.gpio {
             g.check().or_else(|e| bad("gpio", e.to_string()))?;
         }
+        if let Some(c) = &self.sim_camera {
+            c.check().or_else(|m| bad("sim_camera", m))?;
+        }
         Ok(())
     }
 
@@ -396,7 +407,8 @@ impl Layer {
             solver,
             gpio,
             scene,
-            inspection
+            inspection,
+            sim_camera
         );
         if let Some(r) = self.robot_listen {
             cfg.robot_listen = r.0;
@@ -474,6 +486,7 @@ impl Config {
             gpio: GpioConfig::default(),
             scene: DEFAULT_SCENE.to_owned(),
             inspection: InspectionConfig::default(),
+            sim_camera: SimCameraSettings::default(),
         }
     }
 

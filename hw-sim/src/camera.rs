@@ -20,8 +20,8 @@ use ndarray::{Array2, Array3};
 use crate::leds::LedPanel;
 use crate::render::math::V3;
 use crate::render::rng::{Rng, derive};
-use crate::render::{Prepared, RenderOptions, Sensor, View};
-use crate::render_cmd::target_of;
+use crate::render::{Prepared, RenderOptions, Sensor};
+use crate::render_cmd::{Camera, target_of};
 use crate::rig::Rig;
 use crate::scenes::World;
 
@@ -38,6 +38,8 @@ pub struct CameraConfig {
     pub seed: u64,
     /// Shadows on or off.
     pub options: RenderOptions,
+    /// Orthographic or pinhole (a pinhole sits at the rig's camera height).
+    pub camera: Camera,
 }
 
 impl Default for CameraConfig {
@@ -48,6 +50,7 @@ impl Default for CameraConfig {
             exposure_s: 0.01,
             seed: 1,
             options: RenderOptions::default(),
+            camera: Camera::Orthographic,
         }
     }
 }
@@ -80,7 +83,7 @@ pub struct GroundTruth {
     pub directions: Vec<[f32; 3]>,
     /// Irradiance each LED gives at the target at full level.
     pub intensities: Vec<[f32; 3]>,
-    /// The exact rig model of this view: every LED, the orthographic camera.
+    /// The exact rig model of this view: every LED, the orthographic or pinhole camera.
     pub rig_model: rig_diligent::RigModel,
 }
 
@@ -119,7 +122,12 @@ impl SimCamera {
         panel: Arc<dyn LedPanel>,
         config: CameraConfig,
     ) -> SimCamera {
-        let view = View::square(config.size, world.fov_mm, world.center_mm);
+        let view = config.camera.view(
+            world,
+            config.size,
+            rig.camera_height(),
+            rig.config.aim_mm[2],
+        );
         let prepared = Prepared::new(&world.scene, &view, config.options);
         let ambient = prepared.ambient();
         SimCamera {

@@ -10,7 +10,7 @@ use rig_sim::lightset::LightSet;
 use rig_sim::render::material::PRESETS;
 use rig_sim::render::sensor::SENSOR_PRESETS;
 use rig_sim::render::{RenderOptions, Sensor};
-use rig_sim::render_cmd::{self, RenderJob};
+use rig_sim::render_cmd::{self, Camera, RenderJob};
 use rig_sim::scenes::{self, SceneFile};
 
 #[derive(Parser)]
@@ -77,6 +77,25 @@ struct RenderArgs {
     /// No cast shadows.
     #[arg(long)]
     no_shadows: bool,
+    /// The camera: orthographic (parallel rays) or pinhole (perspective; needs near LEDs,
+    /// whose rig model carries the camera).
+    #[arg(long, value_enum, default_value_t = CameraKind::Orthographic)]
+    camera: CameraKind,
+    /// Pinhole focal length in pixels (default: the one that shows the scene's fov_mm across
+    /// the frame at the rig's own working distance).
+    #[arg(long)]
+    focal_px: Option<f32>,
+    /// Move the rig (camera and LEDs together, as the arm does) so that the camera sits this
+    /// far above the LEDs' aim point, millimetres (default: the rig's own, 78 for rig16).
+    #[arg(long)]
+    distance_mm: Option<f32>,
+}
+
+/// `--camera`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum CameraKind {
+    Orthographic,
+    Pinhole,
 }
 
 #[derive(clap::Args)]
@@ -186,7 +205,8 @@ fn dataset(a: DatasetArgs) -> anyhow::Result<()> {
 fn render(a: RenderArgs) -> anyhow::Result<()> {
     anyhow::ensure!((1..=8192).contains(&a.size), "--size must lie in 1..=8192");
     let world = SceneFile::load(&a.scene)?.build()?;
-    let lights = LightSet::load(&a.lights)?;
+    let mut lights = LightSet::load(&a.lights)?;
+    let camera = render_camera(&a, &mut lights, world.fov_mm)?;
     let sensor = Sensor::preset(&a.sensor).with_context(|| {
         format!(
             "no sensor preset {:?} (known: {})",
@@ -205,6 +225,7 @@ fn render(a: RenderArgs) -> anyhow::Result<()> {
             cast_shadows: !a.no_shadows,
             ..RenderOptions::default()
         },
+        camera,
     };
     let t0 = std::time::Instant::now();
     let out = render_cmd::render(&job);
@@ -219,6 +240,43 @@ fn render(a: RenderArgs) -> anyhow::Result<()> {
         t0.elapsed().as_secs_f64()
     );
     Ok(())
+}
+
+/// The render's camera from `--camera`, `--focal-px` and `--distance-mm` (which moves the rig
+/// in `lights`).
+fn render_camera(a: &RenderArgs, lights: &mut LightSet, fov_mm: f32) -> anyhow::Result<Camera> {
+    let LightSet::Rig(rig) = lights else {
+        anyhow::ensure!(
+            a.camera == CameraKind::Orthographic && a.distance_mm.is_none() && a.focal_px.is_none(),
+            "--camera pinhole, --focal-px and --distance-mm need near LEDs (--lights rig16 or a \
+             rig file): the rig model (rig_model.json) is what carries the camera to the solvers"
+        );
+        return Ok(Camera::Orthographic);
+    };
+    let own = rig.working_distance();
+    if let Some(d) = a.distance_mm {
+        anyhow::ensure!(
+            d.is_finite() && d > 1.0,
+            "--distance-mm must be a distance above the aim point (got {d})"
+        );
+        *rig = rig.raised(d - own);
+    }
+    Ok(match a.camera {
+        CameraKind::Orthographic => {
+            anyhow::ensure!(a.focal_px.is_none(), "--focal-px needs --camera pinhole");
+            Camera::Orthographic
+        }
+        CameraKind::Pinhole => {
+            let focal_px = a
+                .focal_px
+                .unwrap_or_else(|| Camera::focal_for(a.size, fov_mm, own));
+            anyhow::ensure!(
+                focal_px.is_finite() && focal_px > 0.0,
+                "--focal-px must be positive"
+            );
+            Camera::Pinhole { focal_px }
+        }
+    })
 }
 
 fn main() -> std::process::ExitCode {

@@ -8,7 +8,7 @@
 //! DIR/Normal_gt.npy   float32 H x W x 3, true unit normals, 0 outside the mask
 //! DIR/depth_gt.npy    float32 H x W, depth along the camera axis in millimetres (from the
 //!                     camera at render.json's camera_mm), 0 outside the mask
-//! DIR/rig_model.json  under near LEDs: the rig model (LEDs, orthographic camera)
+//! DIR/rig_model.json  under near LEDs: the rig model (LEDs, the orthographic or pinhole camera)
 //! DIR/render.json     scene, lights, size, sensor, exposure, seed, target point, camera
 //! ```
 //! Directions and intensities are those seen from the target point: the image centre at the
@@ -43,6 +43,41 @@ pub struct RenderJob {
     pub seed: u64,
     /// Shadows on or off.
     pub options: RenderOptions,
+    /// The camera.
+    pub camera: Camera,
+}
+
+/// The camera of a render: it looks down -z from the rig's camera height (the LEDs' mean
+/// height; [`DISTANT_CAMERA_Z`] under distant lights) over the scene's centre.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub enum Camera {
+    /// Parallel rays; the scene's `fov_mm` across the frame.
+    #[default]
+    Orthographic,
+    /// A pinhole (perspective) camera with this focal length in pixels.
+    Pinhole {
+        /// Focal length, pixels.
+        focal_px: f32,
+    },
+}
+
+impl Camera {
+    /// The focal length that shows `fov_mm` across `size` pixels on a plane `distance_mm`
+    /// from the lens.
+    pub fn focal_for(size: usize, fov_mm: f32, distance_mm: f32) -> f32 {
+        size as f32 * distance_mm / fov_mm
+    }
+
+    /// The view of `world` at `size` pixels from a camera at `camera_z`; a pinhole's nominal
+    /// pitch is that on the plane `plane_z` (the rig's aim).
+    pub fn view(self, world: &World, size: usize, camera_z: f32, plane_z: f32) -> View {
+        match self {
+            Camera::Orthographic => View::square(size, world.fov_mm, world.center_mm),
+            Camera::Pinhole { focal_px } => {
+                View::pinhole(size, focal_px, world.center_mm, camera_z, plane_z)
+            }
+        }
+    }
 }
 
 /// A rendered stack and its ground truth.
@@ -54,7 +89,7 @@ pub struct RenderOutput {
     pub normals: Array3<f32>,
     /// True surface height z, H x W, millimetres.
     pub depth: Array2<f32>,
-    /// Height of the (orthographic) camera: depth along its axis is `camera_z - z`.
+    /// Height of the camera (a pinhole's optical centre): depth along its axis is `camera_z - z`.
     pub camera_z: f32,
     /// Where the light files' directions are seen from.
     pub target: V3,
@@ -76,7 +111,7 @@ impl RenderOutput {
     }
 }
 
-/// The view of a world at `size` pixels.
+/// The orthographic view of a world at `size` pixels.
 pub fn view_of(world: &World, size: usize) -> View {
     View::square(size, world.fov_mm, world.center_mm)
 }
@@ -99,7 +134,11 @@ pub fn target_of(view: &View, mask: &Array2<bool>, depth: &Array2<f32>) -> V3 {
 
 /// Renders the job (multi-threaded).
 pub fn render(job: &RenderJob) -> RenderOutput {
-    let view = view_of(&job.world, job.size);
+    let (camera_z, plane_z) = match &job.lights {
+        LightSet::Rig(r) => (r.camera_height(), r.config.aim_mm[2]),
+        _ => (DISTANT_CAMERA_Z, 0.0),
+    };
+    let view = job.camera.view(&job.world, job.size, camera_z, plane_z);
     let prepared = Prepared::new(&job.world.scene, &view, job.options);
     let ambient = prepared.ambient();
     let (mask, depth, normals) = (prepared.mask(), prepared.depth(), prepared.normals());
@@ -120,9 +159,9 @@ pub fn render(job: &RenderJob) -> RenderOutput {
         job.exposure_s,
         &mut Rng::new(derive(job.seed, u64::MAX)),
     );
-    let (rig, camera_z) = match &job.lights {
-        crate::lightset::LightSet::Rig(r) => (Some(r.model(&view)), r.camera_height()),
-        _ => (None, DISTANT_CAMERA_Z),
+    let rig = match &job.lights {
+        LightSet::Rig(r) => Some(r.model(&view)),
+        _ => None,
     };
     let stack = Stack {
         names: (1..=frames.len()).map(|k| format!("{k:03}.png")).collect(),
@@ -166,6 +205,9 @@ struct RenderMeta<'a> {
     lights: &'a str,
     size: usize,
     fov_mm: f32,
+    camera: &'static str,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    focal_px: Option<f32>,
     sensor: &'a Sensor,
     exposure_ms: f32,
     seed: u64,
@@ -187,13 +229,21 @@ pub fn write(dir: &Path, job: &RenderJob, out: &RenderOutput) -> Result<(), Writ
         lights: job.lights.name(),
         size: job.size,
         fov_mm: job.world.fov_mm,
+        camera: match job.camera {
+            Camera::Orthographic => "orthographic",
+            Camera::Pinhole { .. } => "pinhole",
+        },
+        focal_px: match job.camera {
+            Camera::Orthographic => None,
+            Camera::Pinhole { focal_px } => Some(focal_px),
+        },
         sensor: &job.sensor,
         exposure_ms: job.exposure_s * 1e3,
         seed: job.seed,
         cast_shadows: job.options.cast_shadows,
         target_mm: out.target.to_array(),
         camera_mm: [job.world.center_mm[0], job.world.center_mm[1], out.camera_z],
-        depth_gt: "mm along the camera axis (looking down -z) from camera_mm",
+        depth_gt: "mm along the camera axis (looking down -z) from camera_mm (a pinhole's optical centre)",
     };
     let p = dir.join("render.json");
     std::fs::write(&p, serde_json::to_vec_pretty(&meta).expect("serialisable")).map_err(|source| {

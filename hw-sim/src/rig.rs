@@ -31,6 +31,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::render::light::Projection;
 use crate::render::light::exponent_for_half_angle;
 use crate::render::math::{V3, v3};
 use crate::render::rng::Rng;
@@ -287,29 +288,59 @@ impl Rig {
             .collect()
     }
 
+    /// The same rig moved `dz` millimetres along z (toward the camera), its LEDs' axes kept:
+    /// the rig on the arm at another working distance.
+    pub fn raised(&self, dz: f32) -> Rig {
+        let mut r = self.clone();
+        for l in &mut r.leds {
+            l.position.z += dz;
+        }
+        r
+    }
+
+    /// How far the camera sits above the LEDs' aim point (the table), millimetres.
+    pub fn working_distance(&self) -> f32 {
+        self.camera_height() - self.config.aim_mm[2]
+    }
+
     /// Height of the camera: the mean height of the LEDs, which sit around the lens.
     pub fn camera_height(&self) -> f32 {
         self.leds.iter().map(|l| l.position.z).sum::<f32>() / self.len() as f32
     }
 
-    /// The rig model of this rig seen through the orthographic `view` from a camera at
-    /// [`Rig::camera_height`] (`rig_model.json`): one light per LED, the exact positions,
+    /// The rig model of this rig seen through `view` (orthographic or pinhole) from a camera
+    /// at [`Rig::camera_height`] (`rig_model.json`): one light per LED, the exact positions,
     /// axes, profile and intensities the renderer uses, working distance to the aim point.
     pub fn model(&self, view: &View) -> rig_diligent::RigModel {
         use rig_diligent::rig_model::{CameraModel, FORMAT, PointLight, RigModel};
         let cz = f64::from(self.camera_height());
         let f = |v: V3| [v.x, v.y, v.z].map(f64::from);
+        let position_mm = [f64::from(view.center[0]), f64::from(view.center[1]), cz];
+        let camera = match view.projection {
+            Projection::Orthographic => CameraModel::Orthographic {
+                width: view.width,
+                height: view.height,
+                mm_per_pixel: f64::from(view.pixel),
+                position_mm,
+            },
+            Projection::Pinhole { focal_px, .. } => CameraModel::Pinhole {
+                width: view.width,
+                height: view.height,
+                fx: f64::from(focal_px),
+                fy: f64::from(focal_px),
+                cx: (view.width as f64 - 1.0) * 0.5,
+                cy: (view.height as f64 - 1.0) * 0.5,
+                k1: 0.0,
+                k2: 0.0,
+                position_mm,
+            },
+        };
         RigModel {
             format: FORMAT.into(),
             name: self.name.clone(),
             reference_mm: f64::from(self.reference_mm),
             working_distance_mm: cz - f64::from(self.config.aim_mm[2]),
-            camera: CameraModel::Orthographic {
-                width: view.width,
-                height: view.height,
-                mm_per_pixel: f64::from(view.pixel),
-                position_mm: [f64::from(view.center[0]), f64::from(view.center[1]), cz],
-            },
+            camera,
             lights: self
                 .leds
                 .iter()

@@ -18,6 +18,7 @@ fn job(scene: &str, lights: &str, size: usize) -> RenderJob {
         exposure_s: 0.01,
         seed: 1,
         options: RenderOptions::default(),
+        camera: Default::default(),
     }
 }
 

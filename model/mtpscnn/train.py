@@ -214,6 +214,17 @@ def lr_at(p: Profile, progress: float) -> float:
     return p.lr * (p.lr_final + (1.0 - p.lr_final) * 0.5 * (1.0 + math.cos(math.pi * progress)))
 
 
+def lr_of(p: Profile, state: dict) -> float:
+    """The learning rate at the run's current step: the profile's cosine, or, once an anneal
+    has begun (``--anneal-steps``), a cosine from the rate it began at down to the floor."""
+    a = state.get("anneal")
+    if not a:
+        return lr_at(p, progress_of(p, state))
+    prog = min(max((state["step"] - a["from_step"]) / max(a["steps"], 1), 0.0), 1.0)
+    floor = p.lr * p.lr_final
+    return floor + (a["lr"] - floor) * 0.5 * (1.0 + math.cos(math.pi * prog))
+
+
 def progress_of(p: Profile, state: dict) -> float:
     """How far along the run's one schedule is: steps over the stored ``schedule_steps``, or
     wall time over the profile's ``minutes`` where it has a time budget, whichever is larger."""
@@ -236,7 +247,7 @@ def train(args: argparse.Namespace) -> dict:
         if not last.is_file():
             raise SystemExit(f"{last}: nothing to resume")
         saved = json.loads((run / "args.json").read_text())
-        for k in ("resume", "device", "no_progress", "session_minutes"):
+        for k in ("resume", "device", "no_progress", "session_minutes", "anneal_steps"):
             saved.pop(k, None)
         vars(args).update({k: v for k, v in saved.items() if k not in args.explicit})
     (run / "args.json").write_text(json.dumps({k: v for k, v in vars(args).items() if k != "explicit"}, indent=2))
@@ -268,6 +279,13 @@ def train(args: argparse.Namespace) -> dict:
         opt = torch.optim.Adam(model.parameters(), lr=prof.lr, betas=(0.9, 0.999))
         opt.load_state_dict(ck["optimizer"])
         state.update(ck["state"])  # schedule_steps too: the curve does not restart
+        if args.anneal_steps and not state.get("anneal"):
+            # End the run early: from here the rate falls to the floor over anneal_steps.
+            state["anneal"] = {"from_step": state["step"], "steps": args.anneal_steps,
+                               "lr": lr_at(prof, progress_of(prof, state))}
+        elif args.anneal_steps:
+            # An anneal under way gets a new length; its start and starting rate stay.
+            state["anneal"]["steps"] = args.anneal_steps
     elif args.init:
         # Warm start: the weights of an earlier run, a fresh optimiser and learning-rate schedule.
         ck = torch.load(args.init, map_location=device, weights_only=False)
@@ -302,6 +320,7 @@ def train(args: argparse.Namespace) -> dict:
                          "samples": len(train_ds), "steps": state["step"], "batch": prof.batch,
                          "images": f"{lo}-{hi}", "crop": prof.crop, "loss": prof.loss,
                          "schedule_steps": state["schedule_steps"], "wall_s": round(state["wall_s"], 1),
+                         **({"anneal": state["anneal"]} if state.get("anneal") else {}),
                          "device": str(device)},
             "validation": {"mean_angular_error_deg": None if math.isinf(state["best"]) else round(state["best"], 3),
                            "set": f"{describe(val_ds)}; whole samples, {min(prof.val_images, val_ds.q)} images each",
@@ -362,6 +381,8 @@ def train(args: argparse.Namespace) -> dict:
     loss_avg = None
     stop = "steps"
     stop_step = prof.steps
+    if state.get("anneal"):
+        stop_step = min(stop_step, state["anneal"]["from_step"] + state["anneal"]["steps"])
     while state["step"] < stop_step:
         wall = wall0 + time.time() - t_mark
         if prof.minutes and wall >= prof.minutes * 60.0:
@@ -371,7 +392,7 @@ def train(args: argparse.Namespace) -> dict:
             stop = "session"
             break
         state["wall_s"] = wall
-        lr = lr_at(prof, progress_of(prof, state))
+        lr = lr_of(prof, state)
         for g in opt.param_groups:
             g["lr"] = lr
         t0 = time.time()
@@ -422,6 +443,10 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         ap.add_argument("--" + k.replace("_", "-"), type=t, default=None, help="override the profile")
     ap.add_argument("--schedule-steps", type=int, default=None,
                     help="length of the cosine in steps (default: the profile's steps); fixed for the run's life")
+    ap.add_argument("--anneal-steps", type=int, default=None,
+                    help="with --resume: end the run's schedule this many steps from now (cosine from the "
+                         "current rate to the floor, then stop); kept in the checkpoint; given again "
+                         "later, the anneal's new length from where it began")
     ap.add_argument("--session-minutes", type=float, default=None,
                     help="stop this session after so many minutes (the schedule is not affected)")
     ap.add_argument("--epoch-steps", type=int, default=None, help="steps between validations (default: one epoch)")
@@ -435,6 +460,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     words = argv if argv is not None else sys.argv[1:]
     args.explicit = {a.dest for a in ap._actions
                      if any(w == o or w.startswith(o + "=") for o in a.option_strings for w in words)}
+    if args.anneal_steps is not None and (not args.resume or args.anneal_steps < 1):
+        ap.error("--anneal-steps needs --resume and a positive count")
     if not args.resume and (args.data is None or args.val is None):
         ap.error("--data and --val are needed (except with --resume)")
     return args

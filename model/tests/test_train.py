@@ -203,3 +203,43 @@ def test_init_warm_starts_from_another_runs_weights(tmp_path):
     # b starts from a's weights (one step of 1e-8 away), not from a fresh initialisation.
     assert max((a[k] - b["model"][k]).abs().max().item() for k in a) < 1e-6
     assert max((a[k] - fresh[k]).abs().max().item() for k in a) > 1e-3
+
+
+def long_tiny_run(tmp_path, steps):
+    """A tiny run of `steps` steps on a 1000-step schedule, in tmp_path/run."""
+    tr, va = datasets(tmp_path)
+    run = str(tmp_path / "run")
+    train.main(["--profile", "tiny", "--data", tr, "--val", va, "--no-progress", "--log-every", "1",
+                "--epoch-steps", "1000", "--schedule-steps", "1000", "--minutes", "1000", "--steps", str(steps),
+                "--run", run])
+    return run
+
+
+def test_anneal_ends_a_resumed_run_on_a_cosine_to_the_floor(tmp_path):
+    # A long schedule (1000 steps) resumed at step 4 with --anneal-steps 4: the rate falls from
+    # where the long cosine was to the floor over 4 steps, training stops at step 8, and a later
+    # resume keeps the anneal (nothing more to do).
+    run = long_tiny_run(tmp_path, 4)
+    train.main(["--run", run, "--resume", "--steps", "100", "--anneal-steps", "4", "--no-progress"])
+    p = train.PROFILES["tiny"]
+    steps = lrs(tmp_path / "run")
+    assert [s for s, _ in steps] == list(range(1, 9))
+    start = train.lr_at(p, 4 / 1000)
+    annealed = [lr for s, lr in steps if s > 4]
+    floor = p.lr * p.lr_final
+    want = [floor + (start - floor) * 0.5 * (1 + math.cos(math.pi * k / 4)) for k in range(4)]
+    np.testing.assert_allclose(annealed, want, rtol=1e-12)
+    ck = torch.load(tmp_path / "run" / "last.pt", weights_only=False)
+    assert ck["state"]["anneal"]["from_step"] == 4 and ck["training"]["anneal"]["steps"] == 4
+    train.main(["--run", run, "--resume", "--steps", "100", "--no-progress"])
+    assert [s for s, _ in lrs(tmp_path / "run")] == list(range(1, 9))
+
+
+def test_a_second_anneal_steps_changes_the_length_from_where_it_began(tmp_path):
+    run = long_tiny_run(tmp_path, 2)
+    train.main(["--run", run, "--resume", "--steps", "100", "--anneal-steps", "10", "--session-minutes", "0",
+                "--no-progress"])
+    train.main(["--run", run, "--resume", "--steps", "100", "--anneal-steps", "4", "--no-progress"])
+    ck = torch.load(tmp_path / "run" / "last.pt", weights_only=False)
+    assert ck["state"]["anneal"]["from_step"] == 2 and ck["state"]["anneal"]["steps"] == 4
+    assert ck["state"]["step"] == 6

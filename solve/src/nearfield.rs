@@ -348,14 +348,21 @@ fn fit_distance(stack: &Stack, rig: &RigModel, depth: &Array2<f32>) -> Array2<f3
     // Search a third of the working distance either way per round, and never leave
     // 0.4-1.6 working distances in all (a part that fits no Lambertian model, metal say,
     // must not walk the depth away round after round): coarse, then golden section.
+    // The part rests on or above the plane the working distance names (the table): its
+    // farthest point stays within FARTHEST of it.
     let m = mean_over(depth, &stack.mask).max(1e-6);
+    let far = max_over(depth, &stack.mask).max(1e-6);
     let (lo, hi, identity) = if perspective {
-        ((0.4 * wd / m).max(0.67), (1.6 * wd / m).min(1.5), 1.0)
+        let beyond = FARTHEST * wd / far;
+        let lo = (0.4 * wd / m).max(0.67).min(beyond);
+        (lo, (1.6 * wd / m).min(1.5).min(beyond), 1.0f64.min(beyond))
     } else {
+        let beyond = FARTHEST * wd - far;
+        let lo = (0.4 * wd - m).max(-wd / 3.0).min(beyond);
         (
-            (0.4 * wd - m).max(-wd / 3.0),
-            (1.6 * wd - m).min(wd / 3.0),
-            0.0,
+            lo,
+            (1.6 * wd - m).min(wd / 3.0).min(beyond),
+            0.0f64.min(beyond),
         )
     };
     if lo >= hi {
@@ -393,7 +400,22 @@ fn fit_distance(stack: &Stack, rig: &RigModel, depth: &Array2<f32>) -> Array2<f3
             fd = cost(d);
         }
     }
-    moved(0.5 * (a + b))
+    let t = 0.5 * (a + b);
+    // Shading fixes the distance only weakly (the LEDs' fall-off over a part's depth), and
+    // gloss or cast shadows can put the residual's minimum anywhere in a flat valley: move
+    // only where the minimum is clearly one, the residual rising by MIN_DISTANCE_SHARPNESS
+    // (relative) a fifth of the distance either side of it.
+    let (near, far) = if perspective {
+        (t * 0.8, t * 1.25)
+    } else {
+        (t - 0.2 * (m + t), t + 0.25 * (m + t))
+    };
+    let c = cost(t);
+    let sharpness = (0.5 * (cost(near) + cost(far)) - c) / c.max(1e-12);
+    if sharpness.is_nan() || sharpness < MIN_DISTANCE_SHARPNESS {
+        return moved(identity);
+    }
+    moved(t)
 }
 
 /// Mean over (a subsample of at most ~3000) object pixels of the relative residual of a
@@ -470,6 +492,13 @@ fn lambertian_residual(
 /// (matte and glossy parts reach 3e-5 to 6e-4 on rig-sim's scenes; metal lies far above).
 const MAX_DISTANCE_FIT_RESIDUAL: f64 = 0.01;
 
+/// The distance fit keeps a part's farthest point within this many working distances.
+const FARTHEST: f64 = 1.05;
+
+/// How much (relative) the distance fit's residual must rise a fifth of the distance either
+/// side of its minimum for the fit to move the depth there.
+const MIN_DISTANCE_SHARPNESS: f64 = 0.05;
+
 /// Observations under this fraction of a pixel's brightest are shadows to the distance fit.
 const SHADOW: f64 = 0.05;
 
@@ -486,6 +515,13 @@ pub fn mean_angle(a: &NormalMap, b: &NormalMap, mask: &Array2<bool>) -> f64 {
         }
     }
     if n == 0.0 { 0.0 } else { s / n }
+}
+
+fn max_over(a: &Array2<f32>, mask: &Array2<bool>) -> f64 {
+    a.iter()
+        .zip(mask)
+        .filter(|(_, m)| **m)
+        .fold(0.0f64, |acc, (v, _)| acc.max(f64::from(*v)))
 }
 
 fn mean_over(a: &Array2<f32>, mask: &Array2<bool>) -> f64 {

@@ -336,3 +336,35 @@ fn the_inspection_table_enables_and_tunes_and_refuses_typos() {
         assert!(e.contains(word), "{text}: {e}");
     }
 }
+
+#[test]
+fn the_sim_camera_table_picks_a_pinhole_and_refuses_nonsense() {
+    use crate::serve::sim::{Projection, SimCameraSettings};
+    let c = resolve(&[], &[]).unwrap();
+    assert_eq!(c.sim_camera, SimCameraSettings::default());
+    assert_eq!(c.sim_camera.projection, Projection::Orthographic);
+    let dir = tempfile::tempdir().unwrap();
+    let f = write(
+        &dir,
+        "s.toml",
+        "[sim_camera]\nprojection = \"pinhole\"\ndistance_mm = 110.0\nsize = 128\n",
+    );
+    let c = resolve(&["--config", &f], &[]).unwrap();
+    assert_eq!(c.sim_camera.projection, Projection::Pinhole);
+    assert_eq!(c.sim_camera.distance_mm, Some(110.0));
+    assert_eq!(
+        (c.sim_camera.size, c.sim_camera.focal_px),
+        (Some(128), None)
+    );
+    for (text, word) in [
+        ("[sim_camera]\nprojection = \"fisheye\"\n", "fisheye"),
+        ("[sim_camera]\ndistance = 110.0\n", "distance"),
+        ("[sim_camera]\ndistance_mm = -5.0\n", "distance_mm"),
+        ("[sim_camera]\nfocal_px = 200.0\n", "pinhole"),
+        ("[sim_camera]\nsize = 4\n", "size"),
+    ] {
+        let f = write(&dir, "bad-s.toml", text);
+        let e = resolve(&["--config", &f], &[]).unwrap_err().to_string();
+        assert!(e.contains(word), "{text}: {e}");
+    }
+}

@@ -256,7 +256,7 @@ async fn simulated(config: &Config, solvers: SolverSet) -> anyhow::Result<Backen
     let (controller, camera, truth): SimParts = match &config.camera {
         CameraSpec::AravisSim => aravis_sim(&config.scene).await?,
         _ => {
-            let rig = SimRig::start_scene(&config.scene, true).await?;
+            let rig = SimRig::start_with(&config.scene, &config.sim_camera, true).await?;
             let truth = rig.camera.ground_truth();
             (rig.controller, rig.camera, truth)
         }

@@ -20,6 +20,7 @@ fn render(scene: &str, lights: &str, size: usize, sensor: &str) -> RenderOutput 
         exposure_s: 0.01,
         seed: 5,
         options: RenderOptions::default(),
+        camera: Default::default(),
     })
 }
 

@@ -37,10 +37,9 @@ fn http(addr: SocketAddr, method: &str, path: &str, body: &str) -> std::io::Resu
     Ok((status, body))
 }
 
-#[test]
-fn serve_runs_a_capture_and_stops_on_sigterm() {
-    let dir = tempfile::tempdir().unwrap();
-    let addr: SocketAddr = format!("127.0.0.1:{}", free_port()).parse().unwrap();
+/// `rigd serve` on the simulated rig at `addr`, with `args` after the common ones; waits
+/// until it answers /healthz.
+fn serve(addr: SocketAddr, data: &std::path::Path, args: &[&str]) -> std::process::Child {
     let mut child = Command::new(env!("CARGO_BIN_EXE_rigd"))
         .env_clear()
         .env("RIGD_LOG", "info")
@@ -52,7 +51,8 @@ fn serve_runs_a_capture_and_stops_on_sigterm() {
             "off",
             "--data",
         ])
-        .arg(dir.path())
+        .arg(data)
+        .args(args)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
@@ -60,9 +60,9 @@ fn serve_runs_a_capture_and_stops_on_sigterm() {
     let t = Instant::now();
     loop {
         if let Ok((200, _)) = http(addr, "GET", "/healthz", "") {
-            break;
+            return child;
         }
-        if t.elapsed() > Duration::from_secs(30) || child.try_wait().unwrap().is_some() {
+        if t.elapsed() > Duration::from_secs(60) || child.try_wait().unwrap().is_some() {
             let _ = child.kill();
             let mut e = String::new();
             child.stderr.take().unwrap().read_to_string(&mut e).unwrap();
@@ -70,7 +70,11 @@ fn serve_runs_a_capture_and_stops_on_sigterm() {
         }
         std::thread::sleep(Duration::from_millis(100));
     }
-    let (status, body) = http(addr, "POST", "/v1/captures", r#"{"tag":"bin"}"#).unwrap();
+}
+
+/// Starts a capture and waits until it is done; its meta.
+fn capture_done(addr: SocketAddr, body: &str) -> serde_json::Value {
+    let (status, body) = http(addr, "POST", "/v1/captures", body).unwrap();
     assert_eq!(status, 202, "{body}");
     let v: serde_json::Value = serde_json::from_str(&body).unwrap();
     let id = v["id"].as_str().unwrap().to_owned();
@@ -79,11 +83,19 @@ fn serve_runs_a_capture_and_stops_on_sigterm() {
         let (_, body) = http(addr, "GET", &format!("/v1/captures/{id}"), "").unwrap();
         let v: serde_json::Value = serde_json::from_str(&body).unwrap();
         if v["state"] == "done" {
-            break;
+            return v;
         }
-        assert!(t.elapsed() < Duration::from_secs(30), "{v}");
+        assert!(t.elapsed() < Duration::from_secs(60), "{v}");
         std::thread::sleep(Duration::from_millis(50));
     }
+}
+
+#[test]
+fn serve_runs_a_capture_and_stops_on_sigterm() {
+    let dir = tempfile::tempdir().unwrap();
+    let addr: SocketAddr = format!("127.0.0.1:{}", free_port()).parse().unwrap();
+    let mut child = serve(addr, dir.path(), &[]);
+    capture_done(addr, r#"{"tag":"bin"}"#);
     let killed = Command::new("kill")
         .args(["-TERM", &child.id().to_string()])
         .status()
@@ -112,4 +124,42 @@ fn serve_runs_a_capture_and_stops_on_sigterm() {
     assert!(log.contains("SIGTERM"), "{log}");
     assert!(log.contains("stopped; every LED is off"), "{log}");
     assert!(std::net::TcpStream::connect_timeout(&addr, Duration::from_millis(200)).is_err());
+}
+
+#[test]
+fn a_pinhole_sim_camera_serves_perspective_captures_with_their_depth() {
+    // The configuration file's [sim_camera] puts the simulated rig 110 mm above a matte
+    // sphere, seen through a pinhole; robust least squares solves it in perspective.
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("rigd.toml");
+    std::fs::write(
+        &config,
+        "solver = \"robust\"\nscene = \"lambertian-sphere\"\n\
+         [sim_camera]\nprojection = \"pinhole\"\ndistance_mm = 110.0\n",
+    )
+    .unwrap();
+    let addr: SocketAddr = format!("127.0.0.1:{}", free_port()).parse().unwrap();
+    let data = dir.path().join("data");
+    let mut child = serve(addr, &data, &["--config", config.to_str().unwrap()]);
+    let meta = capture_done(addr, r#"{"tag":"persp"}"#);
+    let id = meta["id"].as_str().unwrap();
+    let (status, rig) = http(
+        addr,
+        "GET",
+        &format!("/v1/captures/{id}/rig_model.json"),
+        "",
+    )
+    .unwrap();
+    let _ = child.kill();
+    let _ = child.wait();
+    assert_eq!(status, 200, "{rig}");
+    let rig: serde_json::Value = serde_json::from_str(&rig).unwrap();
+    assert_eq!(rig["camera"]["model"], "pinhole", "{rig}");
+    assert_eq!(rig["working_distance_mm"], 110.0, "{rig}");
+    let gt = &meta["quality"]["ground_truth"];
+    // Measured: see the README's "Perspective" (0.27 deg and 0.69 mm from rig-sim render).
+    let mean = gt["mean_deg"].as_f64().unwrap();
+    assert!(mean < 1.5, "{gt}");
+    let rms = gt["depth_rms_mm"].as_f64().unwrap();
+    assert!(rms < 2.0, "{gt}");
 }

@@ -25,6 +25,7 @@ fn render(dir: &Path, scene: &str, lights: &str, size: usize) {
         exposure_s: 0.01,
         seed: 3,
         options: RenderOptions::default(),
+        camera: Default::default(),
     };
     render_cmd::write(dir, &job, &render_cmd::render(&job)).unwrap();
 }

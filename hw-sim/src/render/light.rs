@@ -1,4 +1,4 @@
-//! Lights and the orthographic view.
+//! Lights and the camera's view (orthographic or pinhole).
 
 use super::math::{V3, v3};
 
@@ -77,32 +77,64 @@ impl Light {
     }
 }
 
-/// An orthographic camera looking along -z: pixel (row, col) sees the vertical line through
-/// x = center.x + (col + 0.5 - width / 2) pixel, y = center.y - (row + 0.5 - height / 2) pixel.
+/// How a view maps pixels to rays.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Projection {
+    /// Parallel rays along -z: pixel (row, col) sees the vertical line through
+    /// x = center.x + (col + 0.5 - width / 2) pixel, y = center.y - (row + 0.5 - height / 2) pixel.
+    Orthographic,
+    /// A pinhole at (center.x, center.y, `eye_z`) looking along -z, principal point at the
+    /// image centre (OpenCV's convention: pixel centres at integers, so cx = (width - 1) / 2):
+    /// pixel (row, col) sees along ((col - cx) / f, -(row - cy) / f, -1).
+    Pinhole {
+        /// Height of the optical centre.
+        eye_z: f32,
+        /// Focal length, pixels.
+        focal_px: f32,
+    },
+}
+
+/// A camera looking along -z, orthographic or pinhole.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct View {
     /// Columns.
     pub width: usize,
     /// Rows.
     pub height: usize,
-    /// Pixel pitch in world units.
+    /// Pixel pitch in world units (a pinhole's on the plane it was set up for).
     pub pixel: f32,
-    /// World x, y at the image centre.
+    /// World x, y at the image centre (a pinhole's optical axis).
     pub center: [f32; 2],
+    /// Orthographic or pinhole.
+    pub projection: Projection,
 }
 
 impl View {
-    /// A square view of `n` pixels spanning `fov` world units around `center`.
+    /// A square orthographic view of `n` pixels spanning `fov` world units around `center`.
     pub fn square(n: usize, fov: f32, center: [f32; 2]) -> View {
         View {
             width: n,
             height: n,
             pixel: fov / n as f32,
             center,
+            projection: Projection::Orthographic,
         }
     }
 
-    /// World x, y seen by pixel (row, col).
+    /// A square pinhole view of `n` pixels from height `eye_z` with focal length `focal_px`;
+    /// `pixel` is the pitch on the plane z = `plane_z`.
+    pub fn pinhole(n: usize, focal_px: f32, center: [f32; 2], eye_z: f32, plane_z: f32) -> View {
+        View {
+            width: n,
+            height: n,
+            pixel: (eye_z - plane_z) / focal_px,
+            center,
+            projection: Projection::Pinhole { eye_z, focal_px },
+        }
+    }
+
+    /// World x, y seen by pixel (row, col) of an orthographic view (a pinhole's: on the
+    /// plane its `pixel` pitch holds for).
     #[inline]
     pub fn xy(&self, row: usize, col: usize) -> (f32, f32) {
         (
@@ -111,7 +143,30 @@ impl View {
         )
     }
 
-    /// The x-y window seen, `[x0, y0, x1, y1]`.
+    /// The pinhole's optical centre and the unit ray of pixel (row, col); `None` for an
+    /// orthographic view.
+    #[inline]
+    pub fn pinhole_ray(&self, row: usize, col: usize) -> Option<(V3, V3)> {
+        match self.projection {
+            Projection::Orthographic => None,
+            Projection::Pinhole { eye_z, focal_px } => {
+                let cx = (self.width as f32 - 1.0) * 0.5;
+                let cy = (self.height as f32 - 1.0) * 0.5;
+                let d = v3(
+                    (col as f32 - cx) / focal_px,
+                    -(row as f32 - cy) / focal_px,
+                    -1.0,
+                );
+                Some((self.eye(eye_z), d.normalize()))
+            }
+        }
+    }
+
+    fn eye(&self, eye_z: f32) -> V3 {
+        v3(self.center[0], self.center[1], eye_z)
+    }
+
+    /// The x-y window seen, `[x0, y0, x1, y1]` (a pinhole's: on the plane of its `pixel`).
     pub fn region(&self) -> [f32; 4] {
         let hw = self.width as f32 * 0.5 * self.pixel;
         let hh = self.height as f32 * 0.5 * self.pixel;
@@ -123,9 +178,13 @@ impl View {
         ]
     }
 
-    /// The view direction (toward the camera).
-    pub fn toward_camera(&self) -> V3 {
-        v3(0.0, 0.0, 1.0)
+    /// The unit direction from surface point `p` toward the camera.
+    #[inline]
+    pub fn toward_camera(&self, p: V3) -> V3 {
+        match self.projection {
+            Projection::Orthographic => V3::Z,
+            Projection::Pinhole { eye_z, .. } => (self.eye(eye_z) - p).normalize(),
+        }
     }
 }
 
@@ -163,5 +222,20 @@ mod tests {
         assert_eq!(v.xy(0, 0), (-0.75, 0.75));
         assert_eq!(v.xy(3, 3), (0.75, -0.75));
         assert_eq!(v.region(), [-1.0, -1.0, 1.0, 1.0]);
+    }
+
+    #[test]
+    fn pinhole_rays_leave_the_optical_centre_through_the_pixel_grid() {
+        // 5 x 5 pixels, f = 10 px, eye 20 above the plane z = 0: a pitch of 2 there.
+        let v = View::pinhole(5, 10.0, [1.0, 2.0], 20.0, 0.0);
+        assert_eq!(v.pixel, 2.0);
+        let (o, d) = v.pinhole_ray(2, 2).unwrap();
+        assert_eq!((o, d), (v3(1.0, 2.0, 20.0), v3(0.0, 0.0, -1.0)));
+        // the top-right pixel: 2 px right, 2 up; its ray meets z = 0 at 2 pitches from the axis
+        let (o, d) = v.pinhole_ray(0, 4).unwrap();
+        let p = o + d * (20.0 / -d.z);
+        assert!((p - v3(5.0, 6.0, 0.0)).length() < 1e-5, "{p:?}");
+        assert!((v.toward_camera(p) + d).length() < 1e-6);
+        assert!(View::square(4, 2.0, [0.0, 0.0]).pinhole_ray(0, 0).is_none());
     }
 }

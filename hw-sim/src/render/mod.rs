@@ -1,4 +1,4 @@
-//! The renderer: an orthographic camera along -z over height-field and analytic shapes,
+//! The renderer: an orthographic or pinhole camera along -z over height-field and analytic shapes,
 //! directional and near point lights, a principled BRDF, attached and cast shadows, ambient
 //! light and a sensor model.
 //!
@@ -13,7 +13,8 @@
 //! - [`sculpture`]: reliefs with grooves, scratches, dents, rings, terraces and waves.
 //! - [`procedural`]: random shapes and materials from a seed (the dataset's and scenes').
 //! - [`occlusion`]: shadow rays against exact spheres and rasterised interval grids.
-//! - [`light`]: [`Light`] (directional, point with a LED profile) and the orthographic [`View`].
+//! - [`raycast`]: a pinhole's slanted rays against every shape (the first hit and its normal).
+//! - [`light`]: [`Light`] (directional, point with a LED profile) and the [`View`] (orthographic or pinhole).
 //! - [`scene`]: [`Scene`], and [`Prepared`]: a scene's G-buffer and occluders for a view.
 //! - [`sensor`]: [`Sensor`], noise, saturation and quantisation.
 
@@ -24,6 +25,7 @@ pub mod math;
 pub mod noise;
 pub mod occlusion;
 pub mod procedural;
+pub mod raycast;
 pub mod relief;
 pub mod rng;
 pub mod scene;

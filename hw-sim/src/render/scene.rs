@@ -6,10 +6,11 @@ use ndarray::{Array2, Array3};
 use rayon::prelude::*;
 
 use super::brdf::Lobes;
-use super::light::{Light, View};
+use super::light::{Light, Projection, View};
 use super::material::MaterialMap;
 use super::math::{V3, any_perpendicular, v3};
 use super::occlusion::Occluder;
+use super::raycast::{RayHit, first_hit};
 use super::shape::Shape;
 
 /// One object of a scene.
@@ -64,6 +65,8 @@ pub struct Surfel {
     pub n: V3,
     /// Unit tangent (brushing direction) perpendicular to `n`.
     pub t: V3,
+    /// Unit direction toward the camera.
+    pub v: V3,
     /// The BRDF there.
     pub lobes: Lobes,
     /// Index of the object.
@@ -86,29 +89,50 @@ pub struct Prepared {
 
 /// Finds what pixel (row, col) sees.
 fn primary(scene: &Scene, view: &View, row: usize, col: usize) -> Option<Surfel> {
-    let (x, y) = view.xy(row, col);
-    let mut best: Option<(usize, super::shape::TopHit)> = None;
-    for (i, o) in scene.objects.iter().enumerate() {
-        if let Some(h) = o.shape.top(x, y)
-            && best.as_ref().is_none_or(|(_, b)| h.z > b.z)
-        {
-            best = Some((i, h));
+    let (i, p, n) = match view.pinhole_ray(row, col) {
+        None => {
+            let (x, y) = view.xy(row, col);
+            let mut best: Option<(usize, super::shape::TopHit)> = None;
+            for (i, o) in scene.objects.iter().enumerate() {
+                if let Some(h) = o.shape.top(x, y)
+                    && best.as_ref().is_none_or(|(_, b)| h.z > b.z)
+                {
+                    best = Some((i, h));
+                }
+            }
+            let (i, hit) = best?;
+            (i, v3(x, y, hit.z), hit.n)
         }
-    }
-    let (i, hit) = best?;
+        Some((eye, d)) => {
+            let Projection::Pinhole { focal_px, .. } = view.projection else {
+                unreachable!("a pinhole ray comes from a pinhole view")
+            };
+            let mut best: Option<(usize, RayHit)> = None;
+            for (i, o) in scene.objects.iter().enumerate() {
+                if let Some(h) = first_hit(&o.shape, eye, d, 1.0 / focal_px)
+                    && best.as_ref().is_none_or(|(_, b)| h.t < b.t)
+                {
+                    best = Some((i, h));
+                }
+            }
+            let (i, hit) = best?;
+            (i, hit.p, hit.n)
+        }
+    };
     let obj = &scene.objects[i];
-    let m = obj.material.at(x, y);
+    let m = obj.material.at(p.x, p.y);
     let brush = m.brush_direction();
-    let t = brush - hit.n * hit.n.dot(brush);
+    let t = brush - n * n.dot(brush);
     let t = if t.length() > 1e-4 {
         t.normalize()
     } else {
-        any_perpendicular(hit.n)
+        any_perpendicular(n)
     };
     Some(Surfel {
-        p: v3(x, y, hit.z),
-        n: hit.n,
+        p,
+        n,
         t,
+        v: view.toward_camera(p),
         lobes: Lobes::new(&m),
         object: i as u32,
         foreground: !obj.background,
@@ -199,7 +223,7 @@ impl Prepared {
         if self.options.cast_shadows && !self.lit(s, l, dist) {
             return V3::ZERO;
         }
-        let f = s.lobes.eval(s.n, s.t, l, V3::Z);
+        let f = s.lobes.eval(s.n, s.t, l, s.v);
         f.mul_elem(e) * (std::f32::consts::PI * nl)
     }
 
@@ -276,7 +300,7 @@ impl Prepared {
         })
     }
 
-    /// True depth: height z of the surface (world units), zero outside the mask.
+    /// True surface height z (world units), zero outside the mask.
     pub fn depth(&self) -> Array2<f32> {
         let w = self.view.width;
         Array2::from_shape_fn((self.view.height, w), |(r, c)| {

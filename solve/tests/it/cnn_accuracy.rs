@@ -63,10 +63,11 @@ fn the_shipped_network_on_the_ball() {
     }
 }
 
-// Measured 3.134, 16.901 and 2.753 degrees with the cpu32 weights of 2026-12-18 (width 32,
-// contract v2, 16 images; the run's best validation checkpoint, step 3000; model/README.md);
-// least squares gives 4.05 and 3.78 (`classical_ball.rs`). Trained on 16 images, the network
-// is far off in one pass over 96: the daemon's default is subsets of 16.
-const CNN_16_BOUND: f64 = 3.25;
-const CNN_96_BOUND: f64 = 17.0;
-const CNN_96_SUBSETS_BOUND: f64 = 2.85;
+// Measured 2.995, 19.397 and 2.484 degrees with the cpu32 weights of 2026-12-19 (width 32,
+// contract v2, 16 images; the run's best validation checkpoint, step 4700, the end of its
+// anneal; model/README.md); least squares gives 4.05 and 3.78 (`classical_ball.rs`).
+// Trained on 16 images, the network is far off in one pass over 96 (step 3000 gave 16.90:
+// the anneal fitted it closer to 16 images), so the daemon's default is subsets of 16.
+const CNN_16_BOUND: f64 = 3.1;
+const CNN_96_BOUND: f64 = 19.5;
+const CNN_96_SUBSETS_BOUND: f64 = 2.6;

@@ -57,7 +57,8 @@ fn cnn() -> Cnn {
 }
 
 // Measured 2026-12-18 (bench/diligent.sh, the same figures on this test's build); the
-// network is the shipped cpu32 model (step 3000) with its default subsets of 16 images.
+// network's on 2026-12-19: the shipped cpu32 model (step 4700, the end of its anneal) with
+// its default subsets of 16 images.
 const LS_96: [f64; 10] = [
     4.09, 8.76, 9.83, 8.53, 15.86, 14.90, 18.55, 19.86, 26.67, 31.57,
 ];
@@ -65,7 +66,7 @@ const ROBUST_96: [f64; 10] = [
     2.62, 7.08, 8.11, 5.88, 13.52, 10.02, 14.06, 15.27, 24.20, 29.43,
 ];
 const CNN_96: [f64; 10] = [
-    2.91, 7.58, 8.96, 7.84, 12.43, 12.96, 14.00, 12.27, 17.90, 19.35,
+    2.39, 7.50, 8.86, 7.51, 13.04, 12.95, 14.40, 12.19, 18.77, 19.85,
 ];
 const LS_16: [f64; 10] = [
     4.37, 9.10, 10.24, 8.96, 16.22, 15.21, 18.70, 19.84, 26.63, 31.45,
@@ -74,7 +75,7 @@ const ROBUST_16: [f64; 10] = [
     2.89, 7.27, 8.67, 6.15, 14.91, 10.59, 15.08, 16.36, 25.99, 30.95,
 ];
 const CNN_16: [f64; 10] = [
-    3.37, 7.85, 9.43, 8.62, 12.49, 13.20, 13.66, 13.11, 17.50, 19.64,
+    2.94, 7.87, 9.47, 8.28, 13.30, 13.27, 14.21, 13.39, 18.32, 20.06,
 ];
 
 /// Least squares and the robust fit per object, and the robust fit better on average.

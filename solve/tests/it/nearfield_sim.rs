@@ -12,6 +12,11 @@ fn render(scene: &str, size: usize) -> RenderOutput {
     crate::support::render_rig16(&SceneFile::load(scene).unwrap(), size)
 }
 
+/// Through a pinhole, the rig 110 mm above the table (where every built-in part fits).
+fn render_pinhole(scene: &str, size: usize) -> RenderOutput {
+    crate::support::render_rig16_pinhole(&SceneFile::load(scene).unwrap(), size, 110.0)
+}
+
 fn error(out: &RenderOutput, stack: &Stack, n: &rig_diligent::NormalMap) -> f64 {
     ErrorStats::compare(n, &out.normals, &stack.mask)
         .unwrap()
@@ -28,7 +33,10 @@ fn lighting(l: Lighting) -> Options {
 /// Mean angular error with distant and near lighting, the near run's depth RMS error (mm)
 /// and the true depth's extent (mm).
 fn compare(scene: &str, solver: &dyn Solver) -> (f64, f64, f64, f64) {
-    let out = render(scene, 96);
+    compare_on(&render(scene, 96), scene, solver)
+}
+
+fn compare_on(out: &RenderOutput, scene: &str, solver: &dyn Solver) -> (f64, f64, f64, f64) {
     let stack = &out.stack;
     assert!(stack.rig.is_some(), "a rig16 render carries its rig model");
     let far = nearfield::reconstruct(solver, stack, &lighting(Lighting::Distant)).unwrap();
@@ -47,8 +55,8 @@ fn compare(scene: &str, solver: &dyn Solver) -> (f64, f64, f64, f64) {
             - vals.iter().copied().fold(f32::MAX, f32::min),
     );
     let (ef, en) = (
-        error(&out, stack, &far.normals),
-        error(&out, stack, &near.normals),
+        error(out, stack, &far.normals),
+        error(out, stack, &near.normals),
     );
     eprintln!(
         "{scene} {}: distant {ef:.2} deg, near {en:.2} deg in {} rounds {:?}, depth rms {rms:.3} mm \
@@ -66,7 +74,7 @@ fn compare(scene: &str, solver: &dyn Solver) -> (f64, f64, f64, f64) {
 
 #[test]
 fn robust_least_squares_on_a_matte_sphere_under_near_leds() {
-    // Measured (96 px, mv12, bench seed): distant 26 deg, near 1.76 deg, depth rms 0.41 mm
+    // Measured (96 px, mv12, seed 7): distant 25.9 deg, near 1.69 deg, depth rms 0.36 mm
     // of 23 mm.
     let (far, near, rms, extent) = compare("lambertian-sphere", &Classical::robust());
     assert!(far > 10.0, "distant lights should cost the fit: {far}");
@@ -76,8 +84,8 @@ fn robust_least_squares_on_a_matte_sphere_under_near_leds() {
 
 #[test]
 fn the_near_field_model_helps_on_glossy_and_flat_parts() {
-    // Measured (96 px, mv12, bench seed): sphere robust 30.0 -> 7.2; steel-plate ls
-    // 38.7 -> 31.0; relief ls 12.8 -> 5.8.
+    // Measured (96 px, mv12, seed 7): sphere robust 30.0 -> 7.2; steel-plate ls
+    // 38.7 -> 29.7; relief ls 12.8 -> 5.5.
     let (far, near, _, _) = compare("sphere", &Classical::robust());
     assert!(
         near < 10.0 && near < 0.5 * far,
@@ -87,6 +95,33 @@ fn the_near_field_model_helps_on_glossy_and_flat_parts() {
     assert!(near < far, "steel-plate ls: near {near}, distant {far}");
     let (far, near, _, _) = compare("relief", &Classical::least_squares());
     assert!(near < 0.7 * far, "relief ls: near {near}, distant {far}");
+}
+
+#[test]
+fn near_field_perspective_solves_on_pinhole_renders() {
+    // Measured (96 px, mv12, seed 7, pinhole, rig 110 mm up): lambertian-sphere robust
+    // distant 13.58 -> near 0.27 deg, depth rms 0.69 mm of 16.4 mm; least squares bowl
+    // 9.12 -> 4.62, blobby 8.10 -> 4.33, relief 11.81 -> 3.40.
+    let sphere = render_pinhole("lambertian-sphere", 96);
+    assert!(matches!(
+        sphere.stack.rig.as_ref().unwrap().camera,
+        rig_diligent::rig_model::CameraModel::Pinhole { .. }
+    ));
+    let (far, near, rms, extent) = compare_on(&sphere, "lambertian-sphere", &Classical::robust());
+    assert!(far > 5.0, "distant lights should cost the fit: {far}");
+    assert!(
+        near < 1.0,
+        "pinhole near-field robust least squares: {near} deg"
+    );
+    assert!(rms < 0.06 * extent, "depth rms {rms} mm of {extent} mm");
+    for scene in ["bowl", "blobby", "relief"] {
+        let (far, near, _, _) = compare_on(
+            &render_pinhole(scene, 96),
+            scene,
+            &Classical::least_squares(),
+        );
+        assert!(near < 0.75 * far, "{scene} ls: near {near}, distant {far}");
+    }
 }
 
 #[test]

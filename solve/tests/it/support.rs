@@ -33,5 +33,25 @@ pub fn render_rig16(scene: &SceneFile, size: usize) -> RenderOutput {
         exposure_s: 0.01,
         seed: 7,
         options: RenderOptions::default(),
+        camera: Default::default(),
+    })
+}
+
+/// [`render_rig16`] through a pinhole, with the rig (camera and LEDs) `distance_mm` above the
+/// table; the lens shows the scene's field of view at rig16's own 78 mm.
+pub fn render_rig16_pinhole(scene: &SceneFile, size: usize, distance_mm: f32) -> RenderOutput {
+    let world = scene.build().unwrap();
+    let rig = rig_sim::rig::Rig::rig16();
+    let own = rig.working_distance();
+    let focal_px = render_cmd::Camera::focal_for(size, world.fov_mm, own);
+    render_cmd::render(&RenderJob {
+        world,
+        lights: LightSet::Rig(rig.raised(distance_mm - own)),
+        size,
+        sensor: Sensor::preset("mv12").unwrap(),
+        exposure_s: 0.01,
+        seed: 7,
+        options: RenderOptions::default(),
+        camera: render_cmd::Camera::Pinhole { focal_px },
     })
 }

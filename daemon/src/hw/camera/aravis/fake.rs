@@ -251,6 +251,7 @@ impl FakeServer {
                 exposure_s: 0.01,
                 seed: options.seed,
                 options: options.render,
+                camera: rig_sim::render_cmd::Camera::Orthographic,
             },
         ));
         let started = std::time::Instant::now();
