@@ -140,7 +140,7 @@ fn unit(l: [f32; 3]) -> Result<[f32; 3]> {
 }
 
 /// Finds the target's pixels (and a sphere's outline).
-fn target_region(
+pub(super) fn target_region(
     frames: &[Array3<f32>],
     dark: Option<&Array3<f32>>,
     given: Option<&Array2<bool>>,

@@ -69,7 +69,7 @@ impl LightCalibration {
             .collect()
     }
 
-    fn check_complete(&self, skip_rejected: bool) -> Result<()> {
+    pub(super) fn check_complete(&self, skip_rejected: bool) -> Result<()> {
         let rejected = self.rejected();
         if rejected.is_empty() || skip_rejected {
             return Ok(());

@@ -13,6 +13,8 @@
 //! - [`highlight`]: one frame's highlight on a sphere, or why it was rejected.
 //! - [`near`]: placing the LEDs from two spheres' rays, or one sphere and the LEDs' plane.
 //! - [`report`]: the report image (outlines, numbered highlights).
+//! - [`rig_model`]: the rig model (`rig_model.json`) from placed LEDs, with intensities and
+//!   profile exponents fitted to a white card ([`fit_card`]).
 //! - [`intensities`]: [`calibrate_intensities`] from a white card or matte sphere, and
 //!   per-LED flat fields.
 //! - [`mask`]: [`auto_mask`], the object mask from a stack when a request brings none.
@@ -35,6 +37,7 @@ pub mod near;
 pub mod poly;
 pub mod raster;
 pub mod report;
+pub mod rig_model;
 pub mod sphere;
 
 pub use error::{CalibError, Result};
@@ -47,4 +50,5 @@ pub use lightfiles::LightFormat;
 pub use lights::{LightCalibration, LightOptions, LightResult, calibrate_lights};
 pub use mask::{AutoMask, MaskOptions, Polarity, auto_mask};
 pub use near::Geometry;
+pub use rig_model::{CardFit, CardOptions, ModelOptions, fit_card};
 pub use sphere::{Sphere, SphereOptions};

@@ -1,4 +1,5 @@
-//! `rigd calibrate ...`: measure a rig's light directions (mirror spheres), light
+//! `rigd calibrate ...`: measure a rig's light directions (mirror spheres), its rig model
+//! (the LEDs placed, their beams fitted to a white card), light
 //! intensities (white target) and cut object masks, from DiLiGenT-layout folders.
 
 use std::path::{Path, PathBuf};
@@ -17,6 +18,9 @@ use crate::calib::{
 pub enum Command {
     /// Light directions (and LED positions) from frames of one or two mirror spheres.
     Lights(LightsArgs),
+    /// The rig model (rig_model.json) and the light files, from mirror spheres and
+    /// optionally a white card: a calibration folder for `rigd serve`.
+    Rig(RigArgs),
     /// Relative light intensities (and flat fields) from frames of a white target.
     Intensities(IntensitiesArgs),
     /// An object mask from a stack (max over frames less the dark frame, Otsu, morphology).
@@ -32,27 +36,18 @@ pub enum FormatArg {
     Lp,
 }
 
-/// Arguments of `rigd calibrate lights`.
+/// The sphere frames and what is known of them (`calibrate lights` and `calibrate rig`).
 #[derive(Debug, clap::Args)]
-pub struct LightsArgs {
+pub struct SphereArgs {
     /// Folder of sphere frames: filenames.txt and the frames; mask.png (the spheres) and
     /// dark.png if taken.
     pub dir: PathBuf,
-    /// Light file to write.
-    #[arg(long)]
-    pub out: PathBuf,
     /// Report image (PNG): outlines and numbered highlights.
     #[arg(long)]
     pub report: Option<PathBuf>,
-    /// Format of --out; by default `.lp` files are Relight's, others DiLiGenT's.
-    #[arg(long, value_enum)]
-    pub format: Option<FormatArg>,
     /// Mask of the spheres, instead of the folder's mask.png.
     #[arg(long)]
     pub mask: Option<PathBuf>,
-    /// Write the accepted lights only, instead of failing when some are rejected.
-    #[arg(long)]
-    pub skip_rejected: bool,
     /// The spheres' diameter in world units (mm): LED positions in those units.
     #[arg(long)]
     pub sphere_diameter: Option<f64>,
@@ -60,6 +55,30 @@ pub struct LightsArgs {
     /// sphere place the LEDs.
     #[arg(long)]
     pub led_height: Option<f64>,
+    /// Largest saturated core of a highlight, as a fraction of the sphere's disk (it may
+    /// spread over five times this above half its height).
+    #[arg(long, default_value_t = 0.01)]
+    pub max_blob: f32,
+    /// Least height of a highlight above the sphere (full scale = 1).
+    #[arg(long, default_value_t = 0.05)]
+    pub min_contrast: f32,
+}
+
+/// Arguments of `rigd calibrate lights`.
+#[derive(Debug, clap::Args)]
+pub struct LightsArgs {
+    /// The spheres.
+    #[command(flatten)]
+    pub spheres: SphereArgs,
+    /// Light file to write.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Format of --out; by default `.lp` files are Relight's, others DiLiGenT's.
+    #[arg(long, value_enum)]
+    pub format: Option<FormatArg>,
+    /// Write the accepted lights only, instead of failing when some are rejected.
+    #[arg(long)]
+    pub skip_rejected: bool,
     /// Write LED positions (`x y z` per light) here (needs two spheres or --led-height).
     #[arg(long)]
     pub positions: Option<PathBuf>,
@@ -68,13 +87,43 @@ pub struct LightsArgs {
     /// centre at the depth of the spheres' centres.
     #[arg(long, value_parser = parse_point)]
     pub directions_at: Option<[f64; 3]>,
-    /// Largest saturated core of a highlight, as a fraction of the sphere's disk (it may
-    /// spread over five times this above half its height).
-    #[arg(long, default_value_t = 0.01)]
-    pub max_blob: f32,
-    /// Least height of a highlight above the sphere (full scale = 1).
-    #[arg(long, default_value_t = 0.05)]
-    pub min_contrast: f32,
+}
+
+/// Arguments of `rigd calibrate rig`.
+#[derive(Debug, clap::Args)]
+pub struct RigArgs {
+    /// The spheres (--sphere-diameter is needed: the model is in millimetres).
+    #[command(flatten)]
+    pub spheres: SphereArgs,
+    /// Calibration folder to write: rig_model.json, light_directions.txt,
+    /// light_intensities.txt, led_positions.txt (what `calibration = DIR` reads).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Folder of white-card frames (the same LEDs, in the same order): fits each LED's
+    /// intensity and profile exponent under the model.
+    #[arg(long)]
+    pub card: Option<PathBuf>,
+    /// Height of the card's surface in the world frame (mm); default the table, one sphere
+    /// radius below the spheres' centres.
+    #[arg(long)]
+    pub card_z: Option<f64>,
+    /// Profile exponent (cos^mu) of every LED: without --card the model's, with it fixed
+    /// instead of fitted. Default 1 (Lambertian emitters), fitted with --card.
+    #[arg(long)]
+    pub mu: Option<f64>,
+    /// The world point `x,y,z` the LEDs face; default the table under the image centre.
+    #[arg(long, value_parser = parse_point)]
+    pub aim: Option<[f64; 3]>,
+    /// Height of the camera's lens in the world frame (mm); default the LEDs' mean height.
+    #[arg(long)]
+    pub camera_z: Option<f64>,
+    /// Where the light files' directions and intensities are quoted (world point `x,y,z`);
+    /// default the aim point.
+    #[arg(long, value_parser = parse_point)]
+    pub directions_at: Option<[f64; 3]>,
+    /// The rig's name in the model.
+    #[arg(long, default_value = "calibrated")]
+    pub name: String,
 }
 
 /// Arguments of `rigd calibrate intensities`.
@@ -159,6 +208,7 @@ pub struct MaskArgs {
 pub fn run(command: Command) -> anyhow::Result<()> {
     match command {
         Command::Lights(a) => lights(a),
+        Command::Rig(a) => rig(a),
         Command::Intensities(a) => intensities(a),
         Command::Mask(a) => mask(a),
     }
@@ -168,7 +218,12 @@ fn read(dir: &Path) -> anyhow::Result<Frames> {
     folder::read_frames(dir).with_context(|| format!("reading the frames of {}", dir.display()))
 }
 
-fn lights(a: LightsArgs) -> anyhow::Result<()> {
+/// Finds the spheres' highlights (and places the LEDs), prints the summary and writes the
+/// report.
+fn calibrate_spheres(
+    a: &SphereArgs,
+    directions_at: Option<[f64; 3]>,
+) -> anyhow::Result<(Frames, calib::LightCalibration)> {
     let frames = read(&a.dir)?;
     let mut opts = LightOptions {
         geometry: Geometry {
@@ -177,7 +232,7 @@ fn lights(a: LightsArgs) -> anyhow::Result<()> {
         },
         ..LightOptions::default()
     };
-    opts.directions_at = a.directions_at;
+    opts.directions_at = directions_at;
     opts.highlight.max_blob_fraction = a.max_blob;
     opts.highlight.min_contrast = a.min_contrast;
     if let Some(m) = &a.mask {
@@ -189,6 +244,11 @@ fn lights(a: LightsArgs) -> anyhow::Result<()> {
         calib::report::write_report(r, &cal)?;
         println!("report: {}", r.display());
     }
+    Ok((frames, cal))
+}
+
+fn lights(a: LightsArgs) -> anyhow::Result<()> {
+    let (_, cal) = calibrate_spheres(&a.spheres, a.directions_at)?;
     let format = match a.format {
         Some(FormatArg::Diligent) => LightFormat::Diligent,
         Some(FormatArg::Lp) => LightFormat::Lp,
@@ -209,6 +269,79 @@ fn lights(a: LightsArgs) -> anyhow::Result<()> {
         };
         println!("{n} LED positions ({unit}): {}", p.display());
     }
+    Ok(())
+}
+
+fn rig(a: RigArgs) -> anyhow::Result<()> {
+    if a.spheres.sphere_diameter.is_none() {
+        bail!("a rig model is in millimetres: give --sphere-diameter");
+    }
+    let (frames, cal) = calibrate_spheres(&a.spheres, None)?;
+    let (h, w, _) = frames.frames[0].dim();
+    let opts = calib::ModelOptions {
+        name: a.name.clone(),
+        aim: a.aim,
+        camera_z: a.camera_z,
+        mu: a.mu.unwrap_or(1.0),
+    };
+    let mut model = cal.rig_model(h, w, &opts)?;
+    if let Some(card_dir) = &a.card {
+        let card = read(card_dir)?;
+        let z = a
+            .card_z
+            .unwrap_or_else(|| a.aim.unwrap_or_else(|| cal.table_point())[2]);
+        let fit = calib::fit_card(
+            &mut model,
+            &card.frames,
+            card.dark.as_ref(),
+            &calib::CardOptions {
+                z,
+                mask: card.mask.clone(),
+                fit_profile: a.mu.is_none(),
+                ..calib::CardOptions::default()
+            },
+        )
+        .with_context(|| format!("fitting the LEDs to the card {}", card_dir.display()))?;
+        for (k, l) in model.lights.iter().enumerate() {
+            println!(
+                "light {:>3}: intensity {:.4} {:.4} {:.4}, mu {:.2}, card misfit {:.2} % RMS \
+                 ({} px, ln cos spread {:.4})",
+                k + 1,
+                l.intensity[0],
+                l.intensity[1],
+                l.intensity[2],
+                fit.mu[k],
+                100.0 * fit.residual[k],
+                fit.pixels[k],
+                fit.profile_span[k]
+            );
+        }
+    }
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let model_path = a.out.join(rig_diligent::rig_model::FILE);
+    model.write(&model_path)?;
+    let at = a
+        .directions_at
+        .or(a.aim)
+        .unwrap_or_else(|| cal.table_point());
+    let (dirs, ints) = calib::rig_model::light_files_at(&model, at);
+    lightfile::write_triples(&a.out.join(folder::names::DIRECTIONS), &dirs)?;
+    lightfile::write_triples(&a.out.join(folder::names::INTENSITIES), &ints)?;
+    cal.write_positions(&a.out.join("led_positions.txt"), false)?;
+    println!(
+        "rig model of {} LEDs ({:.4} mm per pixel, working distance {:.1} mm): {}",
+        model.len(),
+        cal.world.scale,
+        model.working_distance_mm,
+        model_path.display()
+    );
+    println!(
+        "light files quoted at ({:.1}, {:.1}, {:.1}) mm, LED positions: {}",
+        at[0],
+        at[1],
+        at[2],
+        a.out.display()
+    );
     Ok(())
 }
 
