@@ -33,6 +33,15 @@ pub fn decode_frame(bytes: &[u8], path: &Path) -> Result<Array3<f32>> {
     frame_from(img, path)
 }
 
+/// A PNG's (width, height) from its header, without decoding the pixels: what a caller
+/// checks before it lets a small file decode into a large image.
+pub fn dimensions(bytes: &[u8], path: &Path) -> Result<(usize, usize)> {
+    let reader =
+        image::ImageReader::with_format(std::io::Cursor::new(bytes), image::ImageFormat::Png);
+    let (w, h) = reader.into_dimensions().map_err(|e| image_error(path, e))?;
+    Ok((w as usize, h as usize))
+}
+
 fn frame_from(img: image::DynamicImage, path: &Path) -> Result<Array3<f32>> {
     let rgb = img.into_rgb32f();
     let (w, h) = rgb.dimensions();

@@ -102,11 +102,26 @@ pub(super) async fn count(State(st): State<AppState>, req: Request, next: Next) 
         .get::<MatchedPath>()
         .map(|m| m.as_str().to_owned())
         .unwrap_or_else(|| "unmatched".to_owned());
-    let method = req.method().as_str().to_owned();
+    let method = method_label(req.method());
     let resp = next.run(req).await;
     st.metrics()
-        .http_request(&route, &method, resp.status().as_u16());
+        .http_request(&route, method, resp.status().as_u16());
     resp
+}
+
+/// The metrics label of a method: the standard ones by name, any other as `other`, so that
+/// clients inventing methods cannot grow the counters without bound.
+fn method_label(m: &axum::http::Method) -> &'static str {
+    match m.as_str() {
+        "GET" => "GET",
+        "HEAD" => "HEAD",
+        "POST" => "POST",
+        "PUT" => "PUT",
+        "DELETE" => "DELETE",
+        "PATCH" => "PATCH",
+        "OPTIONS" => "OPTIONS",
+        _ => "other",
+    }
 }
 
 /// The fallback: no route has this path.

@@ -21,6 +21,11 @@
 //! and its normal map are then kept as a capture (trigger `upload`) and the answer is 201
 //! with that capture's JSON and links. Nothing is kept before the whole upload has been
 //! read and checked, so a cut-off or malformed upload is a 4xx and changes nothing.
+//!
+//! Every PNG's header is read before any is decoded: frames, mask and dark frame must be
+//! one size (422), a frame at most [`MAX_FRAME_PIXELS`] and the decoded stack at most
+//! [`MAX_DECODED_BYTES`] (413). A frame may not take a name of the capture folder's own
+//! files (`mask.png`, `dark.png`, `normal.png`, the inspection outputs: 422).
 
 use std::path::Path;
 use std::time::Instant;
@@ -49,6 +54,27 @@ use crate::store::{
 
 /// Most frames one upload may hold.
 pub const MAX_UPLOAD_FRAMES: usize = 1024;
+/// Most pixels one uploaded frame may have (5000 x 5000): a PNG of a few kilobytes can
+/// claim a frame of gigapixels, so headers are read before anything is decoded.
+pub const MAX_FRAME_PIXELS: usize = 25_000_000;
+/// Most bytes one upload's decoded stack may take (float32 RGB frames and dark frame).
+pub const MAX_DECODED_BYTES: usize = 2 << 30;
+
+/// File names of a capture folder that an uploaded frame may not take (the folder's own
+/// mask, dark frame and outputs).
+fn reserved(name: &str) -> bool {
+    let own = [
+        rig_diligent::folder::names::MASK,
+        rig_diligent::folder::names::DARK,
+        "normal.png",
+        "error.png",
+        "relight.png",
+    ];
+    own.iter()
+        .copied()
+        .chain(rig_solve::inspect::files::FILES.iter().map(|(n, _)| *n))
+        .any(|r| r.eq_ignore_ascii_case(name))
+}
 
 /// The query of `POST /v1/reconstructions`.
 #[derive(Debug, Default, Deserialize)]
@@ -132,7 +158,7 @@ fn text(name: &str, b: &Bytes) -> Result<String, AppError> {
 
 /// A frame's name: its file name if that is a plain `.png` name, else `NNN.png`.
 fn frame_name(file_name: Option<&str>, k: usize) -> String {
-    match file_name {
+    match file_name.map(str::trim) {
         Some(n)
             if n.ends_with(".png")
                 && n.len() <= 128
@@ -164,6 +190,12 @@ async fn read_parts(mut mp: Multipart) -> Result<Parts, AppError> {
                     return Err(bad(format!("more than {MAX_UPLOAD_FRAMES} frames")));
                 }
                 let n = frame_name(file_name.as_deref(), p.frames.len());
+                if reserved(&n) {
+                    return Err(invalid(format!(
+                        "frame name {n} is reserved (a capture folder's own file): name \
+                         frames 001.png, 002.png, ..."
+                    )));
+                }
                 if p.frames.iter().any(|(m, _)| *m == n) {
                     return Err(bad(format!("two frames are named {n}")));
                 }
@@ -229,6 +261,7 @@ fn decode(p: Parts) -> Result<Stack, AppError> {
         }
         frames = sorted;
     }
+    check_sizes(&frames, p.mask.as_ref(), p.dark.as_ref())?;
     let mut names = Vec::with_capacity(frames.len());
     let mut images = Vec::with_capacity(frames.len());
     for (n, b) in frames {
@@ -258,6 +291,48 @@ fn decode(p: Parts) -> Result<Stack, AppError> {
         return Err(invalid("the mask has no object pixels"));
     }
     Ok(stack)
+}
+
+/// Reads every PNG's header: all frames (and mask and dark frame) one size, within
+/// [`MAX_FRAME_PIXELS`], the decoded stack within [`MAX_DECODED_BYTES`].
+fn check_sizes(
+    frames: &[(String, Bytes)],
+    mask: Option<&Bytes>,
+    dark: Option<&Bytes>,
+) -> Result<(), AppError> {
+    let dims = |name: &str, b: &Bytes| {
+        png::dimensions(b, Path::new(name)).map_err(|e| invalid(e.to_string()))
+    };
+    let (first, b0) = &frames[0];
+    let (w, h) = dims(first, b0)?;
+    if w.saturating_mul(h) > MAX_FRAME_PIXELS {
+        return Err(AppError::TooLarge(format!(
+            "frame {first} is {w}x{h}: more than {MAX_FRAME_PIXELS} pixels"
+        )));
+    }
+    let named = frames.iter().map(|(n, b)| (n.as_str(), b));
+    let extra = [("mask.png", mask), ("dark.png", dark)]
+        .into_iter()
+        .filter_map(|(n, b)| b.map(|b| (n, b)));
+    for (n, b) in named.chain(extra) {
+        let (wn, hn) = dims(n, b)?;
+        if (wn, hn) != (w, h) {
+            return Err(invalid(format!(
+                "{n} is {wn}x{hn}, frame {first} is {w}x{h}: every frame, the mask and the \
+                 dark frame are one size"
+            )));
+        }
+    }
+    let images = frames.len() + usize::from(dark.is_some());
+    let bytes = images.saturating_mul(w * h * 3 * std::mem::size_of::<f32>());
+    if bytes > MAX_DECODED_BYTES {
+        return Err(AppError::TooLarge(format!(
+            "{images} images of {w}x{h} decode to {} MiB, more than the {} MiB one upload may take",
+            bytes >> 20,
+            MAX_DECODED_BYTES >> 20
+        )));
+    }
+    Ok(())
 }
 
 fn npy_bytes(n: &NormalMap) -> Result<Vec<u8>, AppError> {

@@ -124,3 +124,32 @@ fn raw_frame(body: &[u8]) -> Vec<u8> {
     assert!(ok);
     out
 }
+
+/// Acknowledges every command, a hello too: out of protocol.
+fn ack_everything(bytes: &[u8]) -> Vec<u8> {
+    let mut dec: rig_proto::Decoder = rig_proto::Decoder::new();
+    let mut reply = Vec::new();
+    for &b in bytes {
+        if let Some(Ok(msg)) = dec.push_msg::<HostMsg>(b) {
+            let mut buf = [0u8; rig_proto::frame::MAX_FRAME];
+            let ack = DeviceMsg {
+                seq: msg.seq,
+                event: rig_proto::Event::Ack { of: msg.seq },
+            };
+            reply.extend_from_slice(frame::encode(&ack, &mut buf).unwrap());
+        }
+    }
+    reply
+}
+
+#[tokio::test]
+async fn a_device_that_acks_a_hello_is_a_protocol_error_not_a_panic() {
+    let (path, stop) = fake_device(ack_everything);
+    let err = match SerialLights::open(PortSpec::Path(path.into()), quick()).await {
+        Err(e) => e,
+        Ok(_) => panic!("accepted an ack as a hello"),
+    };
+    assert!(matches!(err, LightError::Protocol(_)), "{err}");
+    assert!(err.to_string().contains("hello answered by Ack"), "{err}");
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+}

@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use axum::body::Body;
 use axum::http::{Method, Request, StatusCode, header};
-use http_support::{Api, fakes, npy};
+use http_support::{Api, fakes, npy, request};
 use rig_diligent::ErrorStats;
 use rigd::capture::SchedulerOptions;
 use rigd::capture::fake::{FakeReconstructor, FakeSequencer};
@@ -660,6 +660,27 @@ async fn metrics_count_captures_durations_and_requests() {
         r.header(header::CONTENT_TYPE).unwrap(),
         "text/plain; version=0.0.4; charset=utf-8"
     );
+}
+
+/// Invented methods share one label: a client cannot grow `/metrics` without bound.
+#[tokio::test]
+async fn metrics_label_unknown_methods_as_other() {
+    let api = Api::new().await;
+    for m in ["FOO1", "FOO2", "BREW"] {
+        let method = Method::from_bytes(m.as_bytes()).unwrap();
+        let r = api
+            .call(request(method, "/v1/captures").body(Body::empty()).unwrap())
+            .await;
+        assert_eq!(r.status, StatusCode::METHOD_NOT_ALLOWED, "{m}");
+    }
+    let text = String::from_utf8(api.get("/metrics").await.body.to_vec()).unwrap();
+    assert!(
+        text.contains(
+            "rigd_http_requests_total{route=\"/v1/captures\",method=\"other\",status=\"405\"} 3\n"
+        ),
+        "{text}"
+    );
+    assert!(!text.contains("FOO1") && !text.contains("BREW"), "{text}");
 }
 
 #[tokio::test]

@@ -199,6 +199,40 @@ async fn malformed_uploads_get_a_clear_4xx_and_change_nothing() {
             "malformed_upload",
             "tag",
         ),
+        // A frame named as the folder's own mask would overwrite it.
+        (
+            Upload::sphere(4).rename_frame(1, " mask.png"),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_stack",
+            "mask.png is reserved",
+        ),
+        (
+            Upload::sphere(4).rename_frame(0, "Normal.png"),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_stack",
+            "reserved",
+        ),
+        // Sizes come from the headers, before anything is decoded.
+        (
+            Upload::sphere(4).replace_nth("frames", 2, &grey_png(30, 24)),
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_stack",
+            "003.png is 30x24, frame 001.png is 24x24",
+        ),
+        // A decompression bomb: 25 megapixels of black in a few kilobytes.
+        (
+            Upload::sphere(4).replace_nth("frames", 0, &grey_png(5001, 5000)),
+            StatusCode::PAYLOAD_TOO_LARGE,
+            "too_large",
+            "more than 25000000 pixels",
+        ),
+        // Each frame allowed, the stack not: 200 frames of 2000 x 2000 decode to 9 GiB.
+        (
+            bomb_stack(200, 2000),
+            StatusCode::PAYLOAD_TOO_LARGE,
+            "too_large",
+            "decode to 9155 MiB",
+        ),
     ];
     for (u, status, code, needle) in cases {
         let r = upload(&api, &u, "?format=json", None).await;
@@ -242,6 +276,31 @@ async fn malformed_uploads_get_a_clear_4xx_and_change_nothing() {
     // And a good upload still works afterwards.
     let r = upload(&api, &Upload::sphere(4), "", None).await;
     assert_eq!(r.status, StatusCode::OK);
+}
+
+/// An 8-bit grey PNG of zeros (a few kilobytes whatever its size).
+fn grey_png(w: u32, h: u32) -> Vec<u8> {
+    let mut out = Vec::new();
+    image::GrayImage::new(w, h)
+        .write_to(&mut std::io::Cursor::new(&mut out), image::ImageFormat::Png)
+        .unwrap();
+    out
+}
+
+/// `n` black frames of `size` x `size`, with light files to match.
+fn bomb_stack(n: usize, size: u32) -> Upload {
+    let frame = grey_png(size, size);
+    let mut u = Upload::sphere(1).without("frames").without("mask.png");
+    u.parts.retain(|p| !p.name.starts_with("light_"));
+    for k in 0..n {
+        u.parts.push(http_support::upload::Part {
+            name: "frames".into(),
+            file_name: Some(format!("{:03}.png", k + 1)),
+            data: frame.clone(),
+        });
+    }
+    u.text("light_directions.txt", &"0 0 1\n".repeat(n))
+        .text("light_intensities.txt", &"1 1 1\n".repeat(n))
 }
 
 trait Extra {

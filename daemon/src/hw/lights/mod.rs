@@ -326,6 +326,9 @@ pub enum LightError {
         /// Its reason.
         reason: Nack,
     },
+    /// The controller answered out of protocol (an ack to a hello, a hello to a command).
+    #[error("the controller broke the protocol: {0}")]
+    Protocol(String),
     /// No answer after every retry.
     #[error("no answer from the controller to {command} after {tries} tries")]
     Timeout {

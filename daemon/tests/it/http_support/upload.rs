@@ -104,6 +104,30 @@ impl Upload {
         self
     }
 
+    /// Replaces the data of the `k`-th part named `name` (0-based).
+    pub fn replace_nth(mut self, name: &str, k: usize, data: &[u8]) -> Upload {
+        let p = self
+            .parts
+            .iter_mut()
+            .filter(|p| p.name == name)
+            .nth(k)
+            .expect("part");
+        p.data = data.to_vec();
+        self
+    }
+
+    /// Gives the `k`-th frame (0-based) another file name.
+    pub fn rename_frame(mut self, k: usize, file_name: &str) -> Upload {
+        let p = self
+            .parts
+            .iter_mut()
+            .filter(|p| p.name == "frames")
+            .nth(k)
+            .expect("frame");
+        p.file_name = Some(file_name.into());
+        self
+    }
+
     /// The body and its content type.
     pub fn build(&self) -> (Vec<u8>, String) {
         let mut b = Vec::new();

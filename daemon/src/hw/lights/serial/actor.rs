@@ -186,7 +186,7 @@ impl Actor {
                             info
                         })
                         .map_err(LightError::from),
-                    Ok(_) => unreachable!("a hello is answered by a hello"),
+                    Ok(other) => Err(LightError::Protocol(format!("hello answered by {other:?}"))),
                     Err(e) => Err(e),
                 };
                 let _ = reply.send(result);

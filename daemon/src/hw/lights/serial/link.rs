@@ -185,6 +185,7 @@ impl Link {
             .expect("every command fits a frame")
             .to_vec();
         let name = command_name(&cmd);
+        let wants_hello = matches!(cmd, Command::Hello { .. });
         let tries = options.retries + 1;
         for attempt in 0..tries {
             if attempt > 0 {
@@ -211,7 +212,16 @@ impl Link {
                             }
                             match msg.event {
                                 Event::Ack { of } | Event::Hello { of, .. } if of == seq => {
-                                    answer.get_or_insert(Ok(msg.event));
+                                    // A hello is answered by a hello, anything else by an ack.
+                                    let hello = matches!(msg.event, Event::Hello { .. });
+                                    answer.get_or_insert(if hello == wants_hello {
+                                        Ok(msg.event)
+                                    } else {
+                                        Err(TransactError::Refused(LightError::Protocol(format!(
+                                            "{name} answered by {:?}",
+                                            msg.event
+                                        ))))
+                                    });
                                 }
                                 Event::Nack { of, reason } if of == seq => {
                                     answer.get_or_insert(Err(TransactError::Refused(
@@ -262,7 +272,9 @@ impl Link {
             .await;
         let info = match answer {
             Ok(Event::Hello { info, .. }) => info,
-            Ok(_) => unreachable!("a hello is answered by a hello"),
+            Ok(other) => {
+                return Err(LightError::Protocol(format!("hello answered by {other:?}")));
+            }
             Err(TransactError::Silent(_)) => {
                 return Err(LightError::WrongDevice {
                     port: self.port.name().into(),
