@@ -14,6 +14,7 @@
 //! | `capture_timeout` | `60s` | `RIGD_CAPTURE_TIMEOUT` | `--capture-timeout` |
 //! | `max_request_bytes` | `1 MiB` | `RIGD_MAX_REQUEST_BYTES` | `--max-request-bytes` |
 //! | `max_upload_bytes` | `256 MiB` | `RIGD_MAX_UPLOAD_BYTES` | `--max-upload-bytes` |
+//! | `min_free_bytes` | `512 MiB` (`0` disables) | `RIGD_MIN_FREE_BYTES` | `--min-free-bytes` |
 //! | `workers` | `1` | `RIGD_WORKERS` | `--workers` |
 //! | `model` | none (the shipped model) | `RIGD_MODEL` | `--model` |
 //! | `solver` | `cnn` (`ls`, `robust`) | `RIGD_SOLVER` | `--solver` |
@@ -79,6 +80,8 @@ pub struct Config {
     pub max_request_bytes: u64,
     /// Largest upload (`POST /v1/reconstructions`).
     pub max_upload_bytes: u64,
+    /// Free space the data directory keeps: captures are refused below it (0: no check).
+    pub min_free_bytes: u64,
     /// Reconstructions run at once.
     pub workers: usize,
     /// ONNX model (its card beside it); none means the shipped model.
@@ -165,6 +168,10 @@ pub struct ServeArgs {
     /// Largest upload [env: RIGD_MAX_UPLOAD_BYTES] [default: 256 MiB]
     #[arg(long, value_name = "SIZE")]
     pub max_upload_bytes: Option<ByteSize>,
+    /// Free space to keep on the data directory; captures are refused below it, 0: no
+    /// check [env: RIGD_MIN_FREE_BYTES] [default: 512 MiB]
+    #[arg(long, value_name = "SIZE")]
+    pub min_free_bytes: Option<ByteSize>,
     /// Reconstructions run at once [env: RIGD_WORKERS] [default: 1]
     #[arg(long, value_name = "N")]
     pub workers: Option<usize>,
@@ -208,6 +215,8 @@ struct Layer {
     max_request_bytes: Option<ByteSize>,
     #[serde(default, deserialize_with = "values::byte_size")]
     max_upload_bytes: Option<ByteSize>,
+    #[serde(default, deserialize_with = "values::byte_size")]
+    min_free_bytes: Option<ByteSize>,
     workers: Option<usize>,
     model: Option<PathBuf>,
     #[serde(default, deserialize_with = "values::from_str_any")]
@@ -225,7 +234,7 @@ struct Layer {
 }
 
 /// Each key's environment variable and flag (none: no flag).
-const NAMES: [(&str, &str, Option<&str>); 17] = [
+const NAMES: [(&str, &str, Option<&str>); 18] = [
     ("listen", "RIGD_LISTEN", Some("--listen")),
     ("data", "RIGD_DATA", Some("--data")),
     ("robot_listen", "RIGD_ROBOT_LISTEN", Some("--robot-listen")),
@@ -248,6 +257,11 @@ const NAMES: [(&str, &str, Option<&str>); 17] = [
         "max_upload_bytes",
         "RIGD_MAX_UPLOAD_BYTES",
         Some("--max-upload-bytes"),
+    ),
+    (
+        "min_free_bytes",
+        "RIGD_MIN_FREE_BYTES",
+        Some("--min-free-bytes"),
     ),
     ("workers", "RIGD_WORKERS", Some("--workers")),
     ("model", "RIGD_MODEL", Some("--model")),
@@ -308,6 +322,7 @@ impl Layer {
             capture_timeout: get(env, "capture_timeout", values::parse_duration)?,
             max_request_bytes: get(env, "max_request_bytes", str::parse)?,
             max_upload_bytes: get(env, "max_upload_bytes", str::parse)?,
+            min_free_bytes: get(env, "min_free_bytes", str::parse)?,
             workers: get(env, "workers", plain::<usize>)?,
             model: get(env, "model", |s| Ok(PathBuf::from(s)))?,
             solver: get(env, "solver", |s| s.parse().map_err(|e| format!("{e}")))?,
@@ -333,6 +348,7 @@ impl Layer {
             capture_timeout: a.capture_timeout,
             max_request_bytes: a.max_request_bytes,
             max_upload_bytes: a.max_upload_bytes,
+            min_free_bytes: a.min_free_bytes,
             workers: a.workers,
             model: a.model.clone(),
             solver: a.solver,
@@ -419,6 +435,9 @@ impl Layer {
         if let Some(b) = self.max_upload_bytes {
             cfg.max_upload_bytes = b.0;
         }
+        if let Some(b) = self.min_free_bytes {
+            cfg.min_free_bytes = b.0;
+        }
         if self.model.is_some() {
             cfg.model = self.model;
         }
@@ -478,6 +497,7 @@ impl Config {
             capture_timeout: Duration::from_secs(60),
             max_request_bytes: 1 << 20,
             max_upload_bytes: 256 << 20,
+            min_free_bytes: 512 << 20,
             workers: 1,
             model: None,
             solver: SolverKind::Cnn,

@@ -38,7 +38,7 @@ pub mod traits;
 
 pub use event::Event;
 pub use inspection::{InspectionConfig, InspectionMeta};
-pub use scheduler::{RigStatus, Scheduler, SchedulerOptions};
+pub use scheduler::{RigStatus, Scheduler, SchedulerOptions, StorageStatus};
 pub use ticket::{CancelError, Progress, ReconstructError, SubmitError, Ticket};
 pub use traits::{
     BoxError, BoxFuture, Captured, FrameInfo, FrameSink, Reconstruction, Reconstructor, Sequencer,

@@ -33,6 +33,9 @@ pub struct SchedulerOptions {
     pub event_capacity: usize,
     /// Whether captures are inspected unless their request says, and how.
     pub inspection: super::InspectionConfig,
+    /// Free bytes the data directory must keep: a capture that would start with less is
+    /// refused before any LED fires ([`SubmitError::NoSpace`]). 0: no check.
+    pub min_free_bytes: u64,
 }
 
 impl Default for SchedulerOptions {
@@ -43,8 +46,20 @@ impl Default for SchedulerOptions {
             workers: 1,
             event_capacity: 1024,
             inspection: super::InspectionConfig::default(),
+            min_free_bytes: 0,
         }
     }
+}
+
+/// The data directory's room, for `/readyz`, `/v1/rig` and `/metrics`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct StorageStatus {
+    /// Bytes free on its file system (none: it could not be read).
+    pub free_bytes: Option<u64>,
+    /// Bytes that must stay free for a capture to start.
+    pub reserve_bytes: u64,
+    /// Whether a capture may start.
+    pub ok: bool,
 }
 /// What the rig is doing, for `STATUS` and `/v1/rig`.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize)]
@@ -221,6 +236,14 @@ impl Scheduler {
         let sh = &self.shared;
         request.validate().map_err(SubmitError::Invalid)?;
         sh.sequencer.check(&request).map_err(SubmitError::Invalid)?;
+        // Before any LED fires or the robot moves on: a full disk fails here, not later.
+        let storage = self.storage();
+        if !storage.ok {
+            return Err(SubmitError::NoSpace {
+                free: storage.free_bytes,
+                reserve: storage.reserve_bytes,
+            });
+        }
         if let Some(s) = &request.solver {
             let known = sh.reconstructor.solvers();
             if !known.contains(s) {
@@ -311,6 +334,17 @@ impl Scheduler {
         }
         let _ = self.shared.events.send(Event::Deleted { id: id.clone() });
         Ok(())
+    }
+
+    /// Whether the data directory has room for a capture (`min_free_bytes`).
+    pub fn storage(&self) -> StorageStatus {
+        let reserve = self.shared.options.min_free_bytes;
+        let free = self.shared.store.free_bytes().ok();
+        StorageStatus {
+            free_bytes: free,
+            reserve_bytes: reserve,
+            ok: reserve == 0 || free.is_some_and(|f| f >= reserve),
+        }
     }
 
     /// What the rig is doing.

@@ -93,6 +93,19 @@ pub enum SubmitError {
     /// The daemon is stopping.
     #[error("rigd is shutting down")]
     ShuttingDown,
+    /// The data directory has less free space than `min_free_bytes`.
+    #[error(
+        "the data directory has {} free, less than the {} min_free_bytes reserve: free some \
+         space (delete captures) or lower the reserve",
+        free.map_or("an unknown amount".to_string(), mib),
+        mib(*reserve)
+    )]
+    NoSpace {
+        /// Bytes free (none: unreadable).
+        free: Option<u64>,
+        /// Bytes that must stay free.
+        reserve: u64,
+    },
     /// The catalogue could not record it.
     #[error(transparent)]
     Store(#[from] store::Error),
@@ -132,4 +145,9 @@ pub enum ReconstructError {
     /// The daemon is stopping.
     #[error("rigd is shutting down")]
     ShuttingDown,
+}
+
+/// Bytes as MiB, for messages.
+fn mib(b: u64) -> String {
+    format!("{:.1} MiB", b as f64 / f64::from(1u32 << 20))
 }

@@ -48,6 +48,7 @@ fn defaults_are_the_documented_ones() {
         (c.max_request_bytes, c.max_upload_bytes),
         (1 << 20, 256 << 20)
     );
+    assert_eq!(c.min_free_bytes, 512 << 20);
     assert_eq!((c.token.clone(), c.model.clone()), (None, None));
     assert!(c.warnings().is_empty());
     let c = resolve(&[], &[("XDG_DATA_HOME", "/srv/x"), ("HOME", "/home/op")]).unwrap();
@@ -67,6 +68,7 @@ lights = "serial:/dev/ttyACM0"
 queue_size = 3
 capture_timeout = "90s"
 max_upload_bytes = "64 MiB"
+min_free_bytes = "2 GiB"
 robot_listen = "off"
 token = "0123456789abcdef-file"
 "#,
@@ -75,6 +77,7 @@ token = "0123456789abcdef-file"
         ("RIGD_LISTEN", "127.0.0.1:2000"),
         ("RIGD_QUEUE_SIZE", "5"),
         ("RIGD_TOKEN", "0123456789abcdef-env"),
+        ("RIGD_MIN_FREE_BYTES", "0"),
     ];
     let flags = [
         "--config",
@@ -100,6 +103,7 @@ token = "0123456789abcdef-file"
     );
     assert_eq!(c.capture_timeout, Duration::from_secs(90));
     assert_eq!(c.max_upload_bytes, 64 << 20);
+    assert_eq!(c.min_free_bytes, 0, "env beats file; 0 turns the check off");
     assert_eq!(c.robot_listen, None);
     assert_eq!(c.token.as_deref(), Some("0123456789abcdef-env"));
 

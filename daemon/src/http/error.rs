@@ -216,6 +216,10 @@ impl From<SubmitError> for AppError {
                 code: "shutting_down",
                 message: e.to_string(),
             },
+            SubmitError::NoSpace { .. } => AppError::Unavailable {
+                code: "no_space",
+                message: e.to_string(),
+            },
             SubmitError::Store(s) => s.into(),
         }
     }

@@ -6,6 +6,9 @@
 //! rigd_queue_depth 0                                  captures waiting for the rig
 //! rigd_queue_capacity 8
 //! rigd_reconstructions_in_progress 1                  captures past frames-in, not finished
+//! rigd_storage_free_bytes 52428800000                 free space of the data directory
+//! rigd_storage_reserve_bytes 536870912                min_free_bytes
+//! rigd_storage_ok 1                                   a capture may start
 //! rigd_capture_duration_seconds_bucket{le="0.5"} 3    time the rig took for the frames
 //! rigd_reconstruction_duration_seconds_bucket{source="capture",le="1"} 2
 //! rigd_http_requests_total{route="/v1/captures/{id}",method="GET",status="200"} 5
@@ -149,6 +152,28 @@ impl Metrics {
         ] {
             let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} gauge\n{name} {v}");
         }
+        let s = &gauges.storage;
+        for (name, help, v) in [
+            (
+                "rigd_storage_free_bytes",
+                "Bytes free on the data directory's file system.",
+                s.free_bytes,
+            ),
+            (
+                "rigd_storage_reserve_bytes",
+                "Bytes that must stay free for a capture to start (min_free_bytes).",
+                Some(s.reserve_bytes),
+            ),
+            (
+                "rigd_storage_ok",
+                "1 when a capture may start (free space above the reserve).",
+                Some(u64::from(s.ok)),
+            ),
+        ] {
+            if let Some(v) = v {
+                let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} gauge\n{name} {v}");
+            }
+        }
         out.push_str(
             "# HELP rigd_capture_duration_seconds Time the rig took for a capture's frames.\n",
         );
@@ -207,6 +232,7 @@ struct Gauges {
     queued: usize,
     capacity: usize,
     reconstructing: usize,
+    storage: crate::capture::StorageStatus,
 }
 
 /// Follows the scheduler's events and records capture and reconstruction durations
@@ -259,6 +285,7 @@ pub(super) async fn metrics(State(st): State<AppState>) -> Result<impl IntoRespo
         queued: status.queued,
         capacity: status.queue_size,
         reconstructing: status.reconstructing,
+        storage: st.scheduler().storage(),
     };
     Ok((
         [(

@@ -25,7 +25,9 @@ fn errors(statuses: &[u16]) -> Map<String, Value> {
             422 => "The request or stack cannot be used (invalid_request, invalid_stack).",
             429 => "The capture queue is full (busy); Retry-After says when to try again.",
             500 => "The solver or the daemon failed (reconstruction_failed, internal).",
-            503 => "The daemon is stopping or the rig is not ready (shutting_down, not_ready).",
+            503 => {
+                "The daemon is stopping, the rig is not ready or the data directory is below its free-space reserve (shutting_down, not_ready, no_space)."
+            }
             _ => "Error.",
         };
         let mut r = json!({ "description": description, "content": error_ref() });

@@ -123,6 +123,7 @@ pub(super) async fn rig(State(st): State<AppState>) -> Json<serde_json::Value> {
         "solvers": solvers,
         "default_solver": solvers.first(),
         "queue": st.scheduler().status(),
+        "storage": st.scheduler().storage(),
         "versions": {
             "rigd": env!("CARGO_PKG_VERSION"),
             "api": "v1",
@@ -144,6 +145,17 @@ pub(super) async fn readyz(
         return Err(AppError::Unavailable {
             code: "shutting_down",
             message: "rigd is shutting down".into(),
+        });
+    }
+    let storage = st.scheduler().storage();
+    if !storage.ok {
+        let e = crate::capture::SubmitError::NoSpace {
+            free: storage.free_bytes,
+            reserve: storage.reserve_bytes,
+        };
+        return Err(AppError::Unavailable {
+            code: "no_space",
+            message: e.to_string(),
         });
     }
     let rig = st.rig().clone();

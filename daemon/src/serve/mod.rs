@@ -184,6 +184,7 @@ impl Server {
                 capture_timeout: config.capture_timeout,
                 workers: config.workers,
                 inspection: config.inspection.clone(),
+                min_free_bytes: config.min_free_bytes,
                 ..SchedulerOptions::default()
             },
         );

@@ -126,6 +126,14 @@ impl Store {
         Ok((store, report))
     }
 
+    /// Bytes free for this process on the data directory's file system.
+    // The fields are u32 on some 32-bit targets (the Pi), u64 here.
+    #[allow(clippy::useless_conversion)]
+    pub fn free_bytes(&self) -> std::io::Result<u64> {
+        let s = nix::sys::statvfs::statvfs(&self.root).map_err(std::io::Error::from)?;
+        Ok(u64::from(s.blocks_available()) * u64::from(s.fragment_size()))
+    }
+
     /// The data directory.
     pub fn data_dir(&self) -> &Path {
         &self.root

@@ -662,6 +662,59 @@ async fn metrics_count_captures_durations_and_requests() {
     );
 }
 
+/// A data directory below its free-space reserve refuses captures before any LED fires,
+/// and says so in `/readyz`, `/v1/rig` and `/metrics`.
+#[tokio::test]
+async fn a_full_disk_refuses_captures_before_the_leds_fire() {
+    let (seq, rec) = fakes();
+    let full = SchedulerOptions {
+        min_free_bytes: u64::MAX,
+        ..SchedulerOptions::default()
+    };
+    let api = Api::with(seq, rec, full, HttpOptions::default()).await;
+    let r = api.post_json("/v1/captures", "{}").await;
+    assert_eq!(
+        (r.status, r.code().as_str()),
+        (StatusCode::SERVICE_UNAVAILABLE, "no_space"),
+        "{r:?}"
+    );
+    let m = r.json()["error"]["message"].as_str().unwrap().to_owned();
+    assert!(m.contains("min_free_bytes"), "{m}");
+    // Refused before it was queued: the sequencer never saw it.
+    assert_eq!(api.sched.status().queued, 0);
+    let ready = api.get("/readyz").await;
+    assert_eq!(
+        (ready.status, ready.code().as_str()),
+        (StatusCode::SERVICE_UNAVAILABLE, "no_space")
+    );
+    let rig = api.get("/v1/rig").await.json();
+    assert_eq!(rig["storage"]["ok"], false);
+    assert!(rig["storage"]["free_bytes"].as_u64().unwrap() > 0);
+    let text = String::from_utf8(api.get("/metrics").await.body.to_vec()).unwrap();
+    assert!(text.contains("\nrigd_storage_ok 0\n"), "{text}");
+    assert!(
+        api.sched
+            .store()
+            .list(&Default::default())
+            .unwrap()
+            .items
+            .is_empty()
+    );
+
+    // With room, the same request goes through.
+    let (seq, rec) = fakes();
+    let room = SchedulerOptions {
+        min_free_bytes: 1,
+        ..SchedulerOptions::default()
+    };
+    let api = Api::with(seq, rec, room, HttpOptions::default()).await;
+    let id = api.capture("{}").await;
+    api.finished(&id).await;
+    assert_eq!(api.get("/readyz").await.status, StatusCode::OK);
+    let text = String::from_utf8(api.get("/metrics").await.body.to_vec()).unwrap();
+    assert!(text.contains("\nrigd_storage_ok 1\n"), "{text}");
+}
+
 /// Invented methods share one label: a client cannot grow `/metrics` without bound.
 #[tokio::test]
 async fn metrics_label_unknown_methods_as_other() {

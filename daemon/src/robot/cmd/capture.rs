@@ -139,6 +139,7 @@ impl Capture {
             Err(SubmitError::ShuttingDown) => {
                 (Reply::err(seq, "shutting-down", "rigd is stopping"), None)
             }
+            Err(e @ SubmitError::NoSpace { .. }) => (Reply::err(seq, "no-space", e), None),
             Err(e) => (Reply::err(seq, "storage", e), None),
         }
     }
