@@ -9,6 +9,7 @@ use tokio::io::AsyncWriteExt;
 use tokio::net::TcpStream;
 use tokio::sync::mpsc;
 use tokio::task::JoinSet;
+use tokio::time::{Duration, Instant, sleep_until};
 use tokio_util::sync::CancellationToken;
 
 use super::cmd::{Capture, Command};
@@ -25,6 +26,13 @@ pub(super) async fn serve(
     stop: CancellationToken,
 ) {
     let _ = stream.set_nodelay(true);
+    let probes = socket2::TcpKeepalive::new()
+        .with_time(options.keepalive)
+        .with_interval(Duration::from_secs(10))
+        .with_retries(3);
+    if let Err(e) = socket2::SockRef::from(&stream).set_tcp_keepalive(&probes) {
+        tracing::warn!(%peer, error = %e, "cannot set TCP keepalive on the robot connection");
+    }
     let (rd, mut wr) = stream.into_split();
     let (tx, mut rx) = mpsc::channel::<Reply>(64);
     let writer = tokio::spawn(async move {
@@ -39,11 +47,41 @@ pub(super) async fn serve(
     let in_flight: Arc<Mutex<HashSet<u32>>> = Arc::default();
     let mut followers = JoinSet::new();
     tracing::info!(%peer, "robot connected");
+    // The idle clock runs only while this robot waits for nothing: a capture in flight
+    // restarts it (checked at least every second).
+    let mut quiet_since = Instant::now();
     loop {
+        let busy = !in_flight.lock().expect("seq lock").is_empty();
+        if busy {
+            quiet_since = Instant::now();
+        }
+        let wake = if busy {
+            Instant::now() + options.idle_timeout.min(Duration::from_secs(1))
+        } else {
+            quiet_since + options.idle_timeout
+        };
         let line = tokio::select! {
             l = lines.next() => l,
             _ = stop.cancelled() => break,
+            _ = sleep_until(wake) => {
+                if busy || !in_flight.lock().expect("seq lock").is_empty() {
+                    continue;
+                }
+                tracing::info!(%peer, "robot connection idle; closing");
+                let _ = tx
+                    .send(Reply::err(
+                        None,
+                        "idle",
+                        format!(
+                            "no line for {} s; closing",
+                            options.idle_timeout.as_secs_f64()
+                        ),
+                    ))
+                    .await;
+                break;
+            }
         };
+        quiet_since = Instant::now();
         let reply = match line {
             Ok(Some(Line::Text(text))) => {
                 tracing::debug!(%peer, line = %text, "robot line");

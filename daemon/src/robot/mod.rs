@@ -49,6 +49,13 @@ pub struct RobotOptions {
     pub max_line: usize,
     /// Robots connected at once; one more is told `ERR - busy ...` and closed.
     pub max_connections: usize,
+    /// A connection with no line and no capture in flight for this long is told
+    /// `ERR - idle ...` and closed, so that the sockets of robot controllers that went away
+    /// without closing do not hold the connection slots for good.
+    pub idle_timeout: Duration,
+    /// TCP keepalive: probes start after this much silence (then every 10 s, 3 tries), so a
+    /// half-open connection (a rebooted robot controller) is noticed even mid-capture.
+    pub keepalive: Duration,
 }
 
 impl Default for RobotOptions {
@@ -56,6 +63,8 @@ impl Default for RobotOptions {
         RobotOptions {
             max_line: 512,
             max_connections: 16,
+            idle_timeout: Duration::from_secs(15 * 60),
+            keepalive: Duration::from_secs(60),
         }
     }
 }

@@ -250,3 +250,29 @@ async fn connections_past_the_limit_are_told_and_closed() {
     );
     assert_eq!(second.line().await, "");
 }
+
+#[tokio::test]
+async fn an_idle_connection_is_told_and_closed_but_not_while_a_capture_runs() {
+    let robot = RobotOptions {
+        idle_timeout: Duration::from_millis(300),
+        ..Default::default()
+    };
+    // Frames slow enough that the capture outlasts the idle timeout.
+    let seq = FakeSequencer::new().with_frame_time(Duration::from_millis(60));
+    let s = server(seq, Default::default(), robot).await;
+    let mut c = Client::connect(s.addr).await;
+    c.send(b"CAPTURE 1 0 0 0 0 0 0 1\r\n").await;
+    assert!(c.line().await.starts_with("ACK 1 "));
+    assert!(c.line().await.starts_with("FRAMES 1"));
+    assert!(
+        c.line().await.starts_with("DONE 1 "),
+        "kept open while it ran"
+    );
+    // Then silence: closed after the timeout, with a reason.
+    assert_eq!(c.line().await, "ERR - idle no line for 0.3 s; closing\r\n");
+    assert_eq!(c.line().await, "");
+    // The slot is free again.
+    let mut d = Client::connect(s.addr).await;
+    d.send(b"STATUS\r\n").await;
+    assert!(d.line().await.starts_with("STATUS "));
+}
