@@ -103,17 +103,19 @@ pub(super) async fn create(
     headers: HeaderMap,
     body: Bytes,
 ) -> Result<Response, AppError> {
+    // A declared type must be JSON even for an empty body: an HTML form (which a page of
+    // another site can post without asking) says urlencoded, multipart or text/plain.
+    if let Some(ct) = headers.get(header::CONTENT_TYPE)
+        && !ct.as_bytes().starts_with(b"application/json")
+    {
+        return Err(AppError::UnsupportedMediaType(format!(
+            "the body must be JSON (Content-Type: application/json), not {:?}",
+            String::from_utf8_lossy(ct.as_bytes())
+        )));
+    }
     let request: CaptureRequest = if body.iter().all(u8::is_ascii_whitespace) {
         CaptureRequest::default()
     } else {
-        if let Some(ct) = headers.get(header::CONTENT_TYPE)
-            && !ct.as_bytes().starts_with(b"application/json")
-        {
-            return Err(AppError::UnsupportedMediaType(format!(
-                "the body must be JSON (Content-Type: application/json), not {:?}",
-                String::from_utf8_lossy(ct.as_bytes())
-            )));
-        }
         serde_json::from_slice(&body).map_err(|e| {
             AppError::bad_request("invalid_json", format!("the capture request: {e}"))
         })?

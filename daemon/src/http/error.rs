@@ -56,6 +56,15 @@ pub enum AppError {
     /// A mutating request without the configured bearer token (`unauthorized`).
     #[error("{0}")]
     Unauthorized(&'static str),
+    /// Refused whoever asks (`cross_origin`: a mutating request from another site's page;
+    /// `bad_host`: a loopback daemon asked for another host name, as DNS rebinding does).
+    #[error("{message}")]
+    Forbidden {
+        /// The stable code.
+        code: &'static str,
+        /// Why.
+        message: String,
+    },
     /// The queue is full (`busy`): 429 with `Retry-After`.
     #[error("{message}")]
     Busy {
@@ -121,6 +130,7 @@ impl AppError {
             AppError::InvalidId(_) | AppError::BadRequest { .. } => StatusCode::BAD_REQUEST,
             AppError::Unprocessable { .. } => StatusCode::UNPROCESSABLE_ENTITY,
             AppError::Unauthorized(_) => StatusCode::UNAUTHORIZED,
+            AppError::Forbidden { .. } => StatusCode::FORBIDDEN,
             AppError::Busy { .. } => StatusCode::TOO_MANY_REQUESTS,
             AppError::NotReady(_) => StatusCode::CONFLICT,
             AppError::TooLarge(_) => StatusCode::PAYLOAD_TOO_LARGE,
@@ -139,6 +149,7 @@ impl AppError {
             AppError::NotFound { code, .. }
             | AppError::BadRequest { code, .. }
             | AppError::Unprocessable { code, .. }
+            | AppError::Forbidden { code, .. }
             | AppError::Unavailable { code, .. } => code,
             AppError::InvalidId(_) => "invalid_id",
             AppError::Unauthorized(_) => "unauthorized",

@@ -43,6 +43,75 @@ pub(super) async fn auth(State(st): State<AppState>, req: Request, next: Next) -
     }
 }
 
+/// Host and port of an `Origin` (`scheme://host[:port]`), lower-cased; none for `null` or a
+/// malformed value.
+fn origin_authority(origin: &str) -> Option<String> {
+    let (scheme, rest) = origin.split_once("://")?;
+    let authority = rest.split('/').next()?;
+    if authority.is_empty() || !(scheme == "http" || scheme == "https") {
+        return None;
+    }
+    Some(authority.to_ascii_lowercase())
+}
+
+/// Whether `host` (a `Host` header: name or address, optional port) is a loopback name.
+fn loopback_host(host: &str) -> bool {
+    let name = if let Some(rest) = host.strip_prefix('[') {
+        rest.split(']').next().unwrap_or("")
+    } else {
+        host.rsplit_once(':').map_or(host, |(n, _)| n)
+    };
+    name.eq_ignore_ascii_case("localhost")
+        || name
+            .parse::<std::net::IpAddr>()
+            .is_ok_and(|ip| ip.is_loopback())
+}
+
+/// Browsers' cross-site requests and DNS rebinding: a mutating request whose `Origin` is
+/// not this server (`Host`) is refused, as is, on a loopback daemon, any request for a host
+/// name that is not a loopback one. Clients that send no `Origin` (curl, robots, scripts)
+/// are not affected.
+pub(super) async fn same_origin(State(st): State<AppState>, req: Request, next: Next) -> Response {
+    let host = req
+        .headers()
+        .get(header::HOST)
+        .and_then(|v| v.to_str().ok())
+        .map(str::to_ascii_lowercase);
+    if st.options().loopback_hosts_only
+        && let Some(h) = &host
+        && !loopback_host(h)
+    {
+        return AppError::Forbidden {
+            code: "bad_host",
+            message: format!(
+                "this daemon listens on loopback and answers only localhost, 127.0.0.1 or \
+                 [::1], not Host {h:?}"
+            ),
+        }
+        .into_response();
+    }
+    if mutating(req.method())
+        && let Some(origin) = req.headers().get(header::ORIGIN)
+    {
+        let origin = origin.to_str().unwrap_or("");
+        let same = match (origin_authority(origin), &host) {
+            (Some(a), Some(h)) => a == *h,
+            _ => false,
+        };
+        if !same {
+            return AppError::Forbidden {
+                code: "cross_origin",
+                message: format!(
+                    "a request from the page at {origin:?} may not change this rig (Host {})",
+                    host.as_deref().unwrap_or("none")
+                ),
+            }
+            .into_response();
+        }
+    }
+    next.run(req).await
+}
+
 /// Refuses a body whose declared length passes the route's limit before reading it; bodies
 /// without a length are cut by axum's `DefaultBodyLimit` as they are read.
 pub(super) async fn length_limit(State(limit): State<u64>, req: Request, next: Next) -> Response {

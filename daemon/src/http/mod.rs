@@ -71,6 +71,10 @@ pub struct HttpOptions {
     pub request_timeout: Duration,
     /// How often an idle event stream gets a keep-alive comment.
     pub keep_alive: Duration,
+    /// Answer only requests whose `Host` is a loopback name (`localhost`, `127.0.0.1`,
+    /// `[::1]`, any port): set when listening on loopback, so that a page whose domain was
+    /// re-pointed at 127.0.0.1 (DNS rebinding) cannot read the API.
+    pub loopback_hosts_only: bool,
 }
 
 impl Default for HttpOptions {
@@ -81,6 +85,7 @@ impl Default for HttpOptions {
             max_upload_bytes: 256 << 20,
             request_timeout: Duration::from_secs(300),
             keep_alive: Duration::from_secs(15),
+            loopback_hosts_only: false,
         }
     }
 }
@@ -92,6 +97,7 @@ impl HttpOptions {
             token: config.token.clone(),
             max_request_bytes: config.max_request_bytes,
             max_upload_bytes: config.max_upload_bytes,
+            loopback_hosts_only: config.listen.ip().is_loopback(),
             ..HttpOptions::default()
         }
     }

@@ -17,6 +17,9 @@ fn errors(statuses: &[u16]) -> Map<String, Value> {
                 "Malformed request (invalid_id, invalid_json, invalid_query, invalid_path, malformed_upload)."
             }
             401 => "A token is configured and the request has none or a wrong one (unauthorized).",
+            403 => {
+                "Refused: a mutating request whose Origin is another site (cross_origin), or a loopback daemon asked for a non-loopback Host (bad_host)."
+            }
             404 => "No such capture or file (not_found, no_such_file).",
             406 => "No acceptable answer format (not_acceptable).",
             409 => "The capture is not finished yet (not_ready).",
@@ -54,6 +57,8 @@ fn binary(media: &str, description: &str) -> Value {
 
 fn op(summary: &str, mut responses: Map<String, Value>, extra: &[u16]) -> Value {
     responses.extend(errors(extra));
+    // Any request may meet the Origin and Host checks.
+    responses.extend(errors(&[403]));
     json!({ "summary": summary, "responses": responses })
 }
 

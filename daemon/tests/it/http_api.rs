@@ -448,6 +448,108 @@ async fn a_full_queue_is_429_with_retry_after() {
     );
 }
 
+/// A page of another site cannot start or delete captures (its browser sends `Origin`), a
+/// form post cannot pass as an empty capture request, and a loopback daemon answers only
+/// loopback host names (DNS rebinding).
+#[tokio::test]
+async fn cross_site_requests_and_foreign_hosts_are_refused() {
+    let (s, r) = fakes();
+    let opts = HttpOptions {
+        loopback_hosts_only: true,
+        ..HttpOptions::default()
+    };
+    let api = Api::with(s, r, SchedulerOptions::default(), opts).await;
+    let post = |origin: Option<&str>, host: &str, ct: Option<&str>| {
+        let mut b = Request::post("/v1/captures").header(header::HOST, host);
+        if let Some(o) = origin {
+            b = b.header(header::ORIGIN, o);
+        }
+        if let Some(c) = ct {
+            b = b.header(header::CONTENT_TYPE, c);
+        }
+        b.body(Body::empty()).unwrap()
+    };
+    for (origin, host, ct, status, code) in [
+        // Another site's page.
+        (
+            Some("https://evil.example"),
+            "127.0.0.1:8080",
+            None,
+            StatusCode::FORBIDDEN,
+            "cross_origin",
+        ),
+        // Same host, other port: another origin.
+        (
+            Some("http://127.0.0.1:9999"),
+            "127.0.0.1:8080",
+            None,
+            StatusCode::FORBIDDEN,
+            "cross_origin",
+        ),
+        (
+            Some("null"),
+            "127.0.0.1:8080",
+            None,
+            StatusCode::FORBIDDEN,
+            "cross_origin",
+        ),
+        // A rebound name pointing at 127.0.0.1.
+        (
+            None,
+            "evil.example:8080",
+            None,
+            StatusCode::FORBIDDEN,
+            "bad_host",
+        ),
+        // An HTML form's empty post.
+        (
+            None,
+            "localhost:8080",
+            Some("application/x-www-form-urlencoded"),
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            "unsupported_media_type",
+        ),
+    ] {
+        let r = api.call(post(origin, host, ct)).await;
+        assert_eq!(
+            (r.status, r.code().as_str()),
+            (status, code),
+            "{origin:?} {host}"
+        );
+    }
+    assert!(
+        api.sched
+            .store()
+            .list(&Default::default())
+            .unwrap()
+            .items
+            .is_empty()
+    );
+    // Reads from a foreign host name are refused too (a rebinding page reads the data).
+    let r = api
+        .call(
+            Request::get("/v1/captures")
+                .header(header::HOST, "evil.example")
+                .body(Body::empty())
+                .unwrap(),
+        )
+        .await;
+    assert_eq!(
+        (r.status, r.code().as_str()),
+        (StatusCode::FORBIDDEN, "bad_host")
+    );
+    // The rig's own page (same origin), curl (no Origin) and IPv6 loopback still work.
+    for (origin, host) in [
+        (Some("http://127.0.0.1:8080"), "127.0.0.1:8080"),
+        (Some("http://LOCALHOST:8080"), "localhost:8080"),
+        (None, "[::1]:8080"),
+        (None, "localhost"),
+    ] {
+        let r = api.call(post(origin, host, None)).await;
+        assert_eq!(r.status, StatusCode::ACCEPTED, "{origin:?} {host}: {r:?}");
+    }
+}
+
 #[tokio::test]
 async fn a_token_guards_every_mutating_request() {
     let token = "0123456789abcdef-token";
