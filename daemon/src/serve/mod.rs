@@ -94,8 +94,12 @@ fn log_reconciliation(r: &Reconciliation) {
         reindexed = r.reindexed.len(),
         missing = r.missing.len(),
         skipped = r.skipped.len(),
+        quarantined = r.quarantined.len(),
         "data directory reconciled after an unclean stop"
     );
+    for q in &r.quarantined {
+        tracing::warn!(what = %q.what, reason = %q.reason, "set aside; rigd starts without it");
+    }
     for id in &r.interrupted {
         tracing::warn!(%id, "capture was cut off by the last stop; marked failed (interrupted)");
     }

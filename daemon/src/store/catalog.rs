@@ -83,6 +83,16 @@ CREATE INDEX IF NOT EXISTS captures_tag ON captures (tag, created_ms, id);
 PRAGMA user_version = 1;
 ";
 
+/// A catalogue row that does not decode.
+pub(crate) struct BadRow {
+    /// Its id column.
+    pub(crate) id: String,
+    /// Its meta column, as stored.
+    pub(crate) json: String,
+    /// Why it cannot be used.
+    pub(crate) why: String,
+}
+
 impl Catalog {
     /// Opens (creating) the catalogue at `path`.
     pub(crate) fn open(path: &Path) -> Result<Catalog> {
@@ -157,15 +167,35 @@ impl Catalog {
             == 1)
     }
 
-    /// Every row.
-    pub(crate) fn all(&self) -> Result<Vec<CaptureMeta>> {
-        let mut stmt = self.conn.prepare("SELECT meta FROM captures")?;
-        let rows = stmt.query_map([], |r| r.get::<_, String>(0))?;
-        let mut out = Vec::new();
+    /// Every row that decodes, and the others.
+    pub(crate) fn all(&self) -> Result<(Vec<CaptureMeta>, Vec<BadRow>)> {
+        let mut stmt = self.conn.prepare("SELECT id, meta FROM captures")?;
+        let rows = stmt.query_map([], |r| Ok((r.get::<_, String>(0)?, r.get::<_, String>(1)?)))?;
+        let (mut good, mut bad) = (Vec::new(), Vec::new());
         for r in rows {
-            out.push(self.decode(&r?)?);
+            let (id, json) = r?;
+            match self.decode(&json) {
+                Ok(m) if m.id.as_str() == id => good.push(m),
+                Ok(m) => bad.push(BadRow {
+                    why: format!("the row's meta names {}", m.id),
+                    id,
+                    json,
+                }),
+                Err(e) => bad.push(BadRow {
+                    why: e.to_string(),
+                    id,
+                    json,
+                }),
+            }
         }
-        Ok(out)
+        Ok((good, bad))
+    }
+
+    /// Removes the row of `id` (given as text: it may not parse).
+    pub(crate) fn delete_raw(&self, id: &str) -> Result<()> {
+        self.conn
+            .execute("DELETE FROM captures WHERE id = ?1", [id])?;
+        Ok(())
     }
 
     /// How many captures are in each state (states with none are left out).

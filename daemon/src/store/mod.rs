@@ -57,7 +57,7 @@ pub use id::{CaptureId, InvalidId};
 pub use meta::{
     CaptureMeta, CaptureState, Failure, FailureKind, GroundTruthError, Quality, StackInfo, Timings,
 };
-pub use reconcile::Reconciliation;
+pub use reconcile::{Quarantined, Reconciliation};
 pub use request::{CaptureRequest, MAX_TAG_LEN, Pose, Trigger, validate_tag};
 pub use timestamp::Timestamp;
 

@@ -309,3 +309,54 @@ fn a_failed_stack_write_leaves_nothing() {
     assert!(m.files.is_empty());
     assert_eq!(fs::read_dir(d.path().join("tmp")).unwrap().count(), 0);
 }
+
+#[test]
+fn bad_rows_and_unreadable_folders_are_set_aside_and_the_store_opens() {
+    let d = tempfile::tempdir().unwrap();
+    let (a, b, c) = {
+        let (store, _) = Store::open(d.path()).unwrap();
+        (
+            finished(&store, "a").id,
+            finished(&store, "b").id,
+            finished(&store, "c").id,
+        )
+    };
+    // A garbled catalogue row (its folder is fine), and a folder whose meta.json is not JSON.
+    let conn = rusqlite::Connection::open(d.path().join("catalog.sqlite3")).unwrap();
+    conn.execute(
+        "UPDATE captures SET meta = 'garbage' WHERE id = ?1",
+        [a.as_str()],
+    )
+    .unwrap();
+    drop(conn);
+    let b_dir = d.path().join("captures").join(b.as_str());
+    fs::write(b_dir.join(META_FILE), b"{ not json").unwrap();
+
+    let (store, report) = Store::open(d.path()).unwrap();
+    let what: Vec<&str> = report.quarantined.iter().map(|q| q.what.as_str()).collect();
+    assert_eq!(report.quarantined.len(), 2, "{:?}", report.quarantined);
+    assert!(what.contains(&a.as_str()), "{what:?}");
+    assert!(what.iter().any(|w| w.ends_with(b.as_str())), "{what:?}");
+    let qdir = d.path().join("quarantine");
+    assert_eq!(
+        fs::read_to_string(qdir.join(format!("{}.row.json", a.as_str()))).unwrap(),
+        "garbage"
+    );
+    assert!(
+        qdir.join(b.as_str()).join(META_FILE).exists(),
+        "moved, not deleted"
+    );
+    let reason = fs::read_to_string(qdir.join(format!("{}.reason.txt", b.as_str()))).unwrap();
+    assert!(reason.contains("meta.json does not parse"), "{reason}");
+    // The bad row's folder was sound: the capture is indexed again; the others are intact.
+    assert_eq!(report.reindexed, vec![a.clone()]);
+    assert_eq!(store.get(&a).unwrap().state, CaptureState::Done);
+    assert_eq!(store.get(&c).unwrap().state, CaptureState::Done);
+    assert_eq!(store.list(&Default::default()).unwrap().items.len(), 3);
+    // The row of the moved folder has lost its files (done became failed, storage).
+    assert_eq!(store.get(&b).unwrap().state, CaptureState::Failed);
+    drop(store);
+    // Once set aside, the next start is clean.
+    let (_, again) = Store::open(d.path()).unwrap();
+    assert!(again.is_clean(), "{again:?}");
+}
