@@ -10,6 +10,7 @@
 //! | `lights` | `sim` (`serial:PATH`, `gpio`) | `RIGD_LIGHTS` | `--lights` |
 //! | `token` | none (no authentication) | `RIGD_TOKEN` | |
 //! | `token_file` | none | `RIGD_TOKEN_FILE` | `--token-file` |
+//! | `allow_unauthenticated` | `false` | `RIGD_ALLOW_UNAUTHENTICATED` | `--allow-unauthenticated` |
 //! | `queue_size` | `8` | `RIGD_QUEUE_SIZE` | `--queue-size` |
 //! | `capture_timeout` | `60s` | `RIGD_CAPTURE_TIMEOUT` | `--capture-timeout` |
 //! | `max_request_bytes` | `1 MiB` | `RIGD_MAX_REQUEST_BYTES` | `--max-request-bytes` |
@@ -72,6 +73,8 @@ pub struct Config {
     pub lights: LightsSpec,
     /// Bearer token for mutating endpoints; none means no authentication.
     pub token: Option<String>,
+    /// Serve a non-loopback `listen` without a token (else that is an error).
+    pub allow_unauthenticated: bool,
     /// Captures that may wait for the rig.
     pub queue_size: usize,
     /// Longest one capture may take the rig.
@@ -156,6 +159,10 @@ pub struct ServeArgs {
     /// File holding the bearer token [env: RIGD_TOKEN_FILE; or the token itself in RIGD_TOKEN]
     #[arg(long, value_name = "FILE")]
     pub token_file: Option<PathBuf>,
+    /// Serve a non-loopback address without a token: anyone who reaches it may start and
+    /// delete captures [env: RIGD_ALLOW_UNAUTHENTICATED]
+    #[arg(long)]
+    pub allow_unauthenticated: bool,
     /// Captures that may wait for the rig [env: RIGD_QUEUE_SIZE] [default: 8]
     #[arg(long, value_name = "N")]
     pub queue_size: Option<usize>,
@@ -208,6 +215,7 @@ struct Layer {
     lights: Option<LightsSpec>,
     token: Option<String>,
     token_file: Option<PathBuf>,
+    allow_unauthenticated: Option<bool>,
     queue_size: Option<usize>,
     #[serde(default, deserialize_with = "values::duration")]
     capture_timeout: Option<Duration>,
@@ -234,7 +242,7 @@ struct Layer {
 }
 
 /// Each key's environment variable and flag (none: no flag).
-const NAMES: [(&str, &str, Option<&str>); 18] = [
+const NAMES: [(&str, &str, Option<&str>); 19] = [
     ("listen", "RIGD_LISTEN", Some("--listen")),
     ("data", "RIGD_DATA", Some("--data")),
     ("robot_listen", "RIGD_ROBOT_LISTEN", Some("--robot-listen")),
@@ -242,6 +250,11 @@ const NAMES: [(&str, &str, Option<&str>); 18] = [
     ("lights", "RIGD_LIGHTS", Some("--lights")),
     ("token", "RIGD_TOKEN", None),
     ("token_file", "RIGD_TOKEN_FILE", Some("--token-file")),
+    (
+        "allow_unauthenticated",
+        "RIGD_ALLOW_UNAUTHENTICATED",
+        Some("--allow-unauthenticated"),
+    ),
     ("queue_size", "RIGD_QUEUE_SIZE", Some("--queue-size")),
     (
         "capture_timeout",
@@ -318,6 +331,7 @@ impl Layer {
             lights: get(env, "lights", str::parse)?,
             token: get(env, "token", |s| Ok(s.to_owned()))?,
             token_file: get(env, "token_file", |s| Ok(PathBuf::from(s)))?,
+            allow_unauthenticated: get(env, "allow_unauthenticated", plain::<bool>)?,
             queue_size: get(env, "queue_size", plain::<usize>)?,
             capture_timeout: get(env, "capture_timeout", values::parse_duration)?,
             max_request_bytes: get(env, "max_request_bytes", str::parse)?,
@@ -344,6 +358,7 @@ impl Layer {
             lights: a.lights.clone(),
             token: None,
             token_file: a.token_file.clone(),
+            allow_unauthenticated: a.allow_unauthenticated.then_some(true),
             queue_size: a.queue_size,
             capture_timeout: a.capture_timeout,
             max_request_bytes: a.max_request_bytes,
@@ -417,6 +432,7 @@ impl Layer {
             data,
             camera,
             lights,
+            allow_unauthenticated,
             queue_size,
             capture_timeout,
             workers,
@@ -493,6 +509,7 @@ impl Config {
             camera: CameraSpec::Sim,
             lights: LightsSpec::Sim,
             token: None,
+            allow_unauthenticated: false,
             queue_size: 8,
             capture_timeout: Duration::from_secs(60),
             max_request_bytes: 1 << 20,
@@ -562,6 +579,17 @@ impl Config {
                 Some(t)
             }
         };
+        if cfg.token.is_none() && !cfg.listen.ip().is_loopback() && !cfg.allow_unauthenticated {
+            return Err(ConfigError::Invalid {
+                origin: "listen".into(),
+                message: format!(
+                    "{} is reachable from the network and no token is set: anyone could start \
+                     and delete captures. Set token_file (or RIGD_TOKEN), listen on \
+                     127.0.0.1, or set allow_unauthenticated = true",
+                    cfg.listen
+                ),
+            });
+        }
         Ok(cfg)
     }
 

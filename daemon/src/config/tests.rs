@@ -220,13 +220,25 @@ fn bad_values_name_their_source() {
 }
 
 #[test]
-fn open_addresses_without_a_token_warn() {
+fn open_addresses_without_a_token_are_refused_unless_allowed() {
+    let e = resolve(&["--listen", "0.0.0.0:8080"], &[]).unwrap_err();
+    let m = e.to_string();
+    assert!(
+        m.starts_with("listen: 0.0.0.0:8080 is reachable") && m.contains("allow_unauthenticated"),
+        "{m}"
+    );
+    // With a token it starts; so it does when allowed, with a warning.
+    let token = [("RIGD_TOKEN", "0123456789abcdef-env")];
+    assert!(resolve(&["--listen", "0.0.0.0:8080"], &token).is_ok());
+    let allowed = [("RIGD_ALLOW_UNAUTHENTICATED", "true")];
+    assert!(resolve(&["--listen", "0.0.0.0:8080"], &allowed).is_ok());
     let c = resolve(
         &[
             "--listen",
             "0.0.0.0:8080",
             "--robot-listen",
             "10.0.0.5:9100",
+            "--allow-unauthenticated",
         ],
         &[],
     )

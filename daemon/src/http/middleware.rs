@@ -72,10 +72,12 @@ fn loopback_host(host: &str) -> bool {
 /// name that is not a loopback one. Clients that send no `Origin` (curl, robots, scripts)
 /// are not affected.
 pub(super) async fn same_origin(State(st): State<AppState>, req: Request, next: Next) -> Response {
+    // HTTP/2 carries the host in the URI's authority instead of a Host header.
     let host = req
         .headers()
         .get(header::HOST)
         .and_then(|v| v.to_str().ok())
+        .or_else(|| req.uri().authority().map(|a| a.as_str()))
         .map(str::to_ascii_lowercase);
     if st.options().loopback_hosts_only
         && let Some(h) = &host
