@@ -121,10 +121,10 @@ impl LightCalibration {
         Ok(rows.len())
     }
 
-    /// Writes the LED positions, `x y z` per line for the same lights as
-    /// [`write_directions`](Self::write_directions). Fails when the geometry placed none, or
-    /// when an accepted light could not be placed.
-    pub fn write_positions(&self, path: &Path, skip_rejected: bool) -> Result<usize> {
+    /// The LED positions of the accepted lights (every light unless `skip_rejected`), in
+    /// frame order. Fails when a light was rejected (unless `skip_rejected`), when the
+    /// geometry placed none, or when an accepted light could not be placed.
+    pub fn positions(&self, skip_rejected: bool) -> Result<Vec<[f64; 3]>> {
         self.check_complete(skip_rejected)?;
         let mut rows = Vec::new();
         for (k, l) in self.lights.iter().enumerate() {
@@ -132,7 +132,7 @@ impl LightCalibration {
                 continue;
             }
             match &l.position {
-                Some(Ok(p)) => rows.push(p.position.map(|v| v as f32)),
+                Some(Ok(p)) => rows.push(p.position),
                 Some(Err(e)) => {
                     return Err(CalibError::Rejected(format!(
                         "light {} ({}) could not be placed: {e}",
@@ -147,6 +147,17 @@ impl LightCalibration {
                 }
             }
         }
+        Ok(rows)
+    }
+
+    /// Writes the LED positions, `x y z` per line for the same lights as
+    /// [`write_directions`](Self::write_directions) (see [`positions`](Self::positions)).
+    pub fn write_positions(&self, path: &Path, skip_rejected: bool) -> Result<usize> {
+        let rows: Vec<[f32; 3]> = self
+            .positions(skip_rejected)?
+            .iter()
+            .map(|p| p.map(|v| v as f32))
+            .collect();
         lightfile::write_triples(path, &rows)?;
         Ok(rows.len())
     }

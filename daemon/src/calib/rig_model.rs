@@ -58,27 +58,8 @@ impl LightCalibration {
                 "a rig model needs positions in millimetres: give the spheres' diameter".into(),
             ));
         }
-        self.check_complete(false)?;
-        let mut positions = Vec::with_capacity(self.lights.len());
-        for (k, l) in self.lights.iter().enumerate() {
-            match &l.position {
-                Some(Ok(p)) => positions.push(p.position),
-                Some(Err(e)) => {
-                    return Err(CalibError::Rejected(format!(
-                        "light {} ({}) could not be placed: {e}",
-                        k + 1,
-                        l.name
-                    )));
-                }
-                None => {
-                    return Err(CalibError::Inconsistent(
-                        "a rig model needs the LEDs placed: two spheres, or one and the LEDs' \
-                         plane height"
-                            .into(),
-                    ));
-                }
-            }
-        }
+        // Every light: a rig model has one per frame.
+        let positions = self.positions(false)?;
         let aim = opts.aim.unwrap_or_else(|| self.table_point());
         let camera_z = opts.camera_z.unwrap_or_else(|| {
             positions.iter().map(|p| p[2]).sum::<f64>() / positions.len() as f64
