@@ -12,6 +12,7 @@
 //! POST   /v1/reconstructions                 upload a stack, get a normal map
 //! GET    /v1/events                          server-sent events
 //! GET    /v1/rig, /v1/openapi.json, /healthz, /readyz, /metrics
+//! GET    /, /ui/{file}                       the web viewer (`ui`)
 //! ```
 //!
 //! Every error is `{"error":{"code","message"}}` ([`AppError`]). With a token configured,
@@ -41,6 +42,7 @@ mod middleware;
 pub mod openapi;
 pub mod rig;
 pub mod routes;
+mod ui;
 mod upload;
 
 use std::future::Future;

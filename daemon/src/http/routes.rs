@@ -14,7 +14,7 @@ use tower_http::trace::TraceLayer;
 
 use super::{
     AppState, HttpOptions, archive, captures, events, files, inspection, metrics, middleware,
-    openapi, rig, upload,
+    openapi, rig, ui, upload,
 };
 
 /// One route: its path template (axum syntax, as in OpenAPI) and method.
@@ -122,7 +122,10 @@ fn table(opts: &HttpOptions) -> (Router<AppState>, Vec<Route>) {
 pub fn app(state: AppState) -> Router {
     let opts = state.options().clone();
     let (api, _) = table(&opts);
-    api.fallback(middleware::no_route)
+    // The viewer sits beside the API, outside its route table and OpenAPI document.
+    api.route("/", get(ui::index))
+        .route("/ui/{file}", get(ui::asset))
+        .fallback(middleware::no_route)
         .method_not_allowed_fallback(middleware::no_method)
         .layer(from_fn_with_state(state.clone(), middleware::auth))
         .layer(from_fn_with_state(state.clone(), middleware::same_origin))

@@ -97,7 +97,12 @@ fn classical_solvers_with_16_lights() {
     classical(LightSelection::Spread(16), LS_16, ROBUST_16);
 }
 
+/// Six passes per object: the slowest test of the workspace (about 8 minutes on two cores,
+/// a third of CI's test time), so it runs on request. The 96-light path itself (subsets
+/// averaged) is checked on every run on the ball (`cnn_accuracy`), and the ten objects at
+/// 16 lights below; `bench/diligent.sh` prints these figures too.
 #[test]
+#[ignore = "8 minutes: cargo test -p rig-solve --test it -- --ignored"]
 fn the_shipped_network_with_96_lights() {
     check("cnn", &cnn(), &LightSelection::All, CNN_96);
 }
