@@ -506,6 +506,24 @@ async fn the_viewer_captures_shows_relights_uploads_and_deletes() {
     assert_eq!(gone, 404, "the deleted capture is gone");
     b.assert_no_errors(none).await;
 
+    // A tablet at the rig, upright: every page fits its width (no sideways scrolling).
+    b.client.set_window_size(820, 1180).await.unwrap();
+    for (hash, page) in [
+        ("#/", "rig"),
+        ("#/capture", "capture"),
+        ("#/captures", "captures"),
+        ("#/reconstruct", "reconstruct"),
+        (&*format!("#/captures/{id}"), "captures"),
+    ] {
+        b.open(&d.url(&format!("/{hash}")), page).await;
+        let fits = b
+            .js("return document.documentElement.scrollWidth <= window.innerWidth")
+            .await;
+        assert_eq!(fits, json!(true), "{hash} is wider than a tablet");
+    }
+    b.screenshot("tablet.png").await;
+    b.assert_no_errors(none).await;
+
     b.close().await;
     d.shutdown().await;
 }

@@ -49,7 +49,11 @@ use std::future::Future;
 use std::sync::Arc;
 use std::time::Duration;
 
+use hyper_util::rt::{TokioIo, TokioTimer};
+use hyper_util::server::graceful::GracefulShutdown;
+use hyper_util::service::TowerToHyperService;
 use tokio::net::TcpListener;
+use tokio::sync::Semaphore;
 use tokio_util::sync::CancellationToken;
 
 pub use error::AppError;
@@ -77,6 +81,12 @@ pub struct HttpOptions {
     /// `[::1]`, any port): set when listening on loopback, so that a page whose domain was
     /// re-pointed at 127.0.0.1 (DNS rebinding) cannot read the API.
     pub loopback_hosts_only: bool,
+    /// Most connections served at once; further clients wait in the listen backlog until
+    /// one closes, so a flood of sockets cannot exhaust the process's file descriptors.
+    pub max_connections: usize,
+    /// Longest a client may take to send a request's line and headers before the
+    /// connection is closed (a client that dribbles bytes would otherwise hold it forever).
+    pub header_read_timeout: Duration,
 }
 
 impl Default for HttpOptions {
@@ -88,6 +98,8 @@ impl Default for HttpOptions {
             request_timeout: Duration::from_secs(300),
             keep_alive: Duration::from_secs(15),
             loopback_hosts_only: false,
+            max_connections: 512,
+            header_read_timeout: Duration::from_secs(15),
         }
     }
 }
@@ -176,6 +188,10 @@ impl AppState {
 /// Serves the API on `listener` until `shutdown` completes; then stops accepting, ends the
 /// event streams, and returns once the requests in flight are answered (each is bounded
 /// by [`HttpOptions::request_timeout`]).
+///
+/// HTTP/1.1 through hyper, with what `axum::serve` leaves out: at most
+/// [`HttpOptions::max_connections`] connections at once and a
+/// [`HttpOptions::header_read_timeout`] on every request's head.
 pub async fn run(
     listener: TcpListener,
     state: AppState,
@@ -184,12 +200,47 @@ pub async fn run(
     if let Ok(addr) = listener.local_addr() {
         tracing::info!(%addr, "HTTP API listening");
     }
+    let opts = state.options().clone();
     let stopping = state.stopping().clone();
     let router = app(state);
-    axum::serve(listener, router)
-        .with_graceful_shutdown(async move {
-            shutdown.await;
-            stopping.cancel();
-        })
-        .await
+    let graceful = GracefulShutdown::new();
+    let slots = Arc::new(Semaphore::new(opts.max_connections.max(1)));
+    let mut shutdown = std::pin::pin!(shutdown);
+    loop {
+        let slot = tokio::select! {
+            s = slots.clone().acquire_owned() => s.expect("the semaphore is never closed"),
+            () = &mut shutdown => break,
+        };
+        let (stream, remote) = tokio::select! {
+            r = listener.accept() => match r {
+                Ok(c) => c,
+                Err(e) => {
+                    // Out of descriptors and the like: wait rather than spin.
+                    tracing::warn!(error = %e, "accepting an HTTP connection failed");
+                    tokio::time::sleep(Duration::from_millis(100)).await;
+                    continue;
+                }
+            },
+            () = &mut shutdown => break,
+        };
+        let _ = stream.set_nodelay(true);
+        let conn = hyper::server::conn::http1::Builder::new()
+            .timer(TokioTimer::new())
+            .header_read_timeout(opts.header_read_timeout)
+            .serve_connection(
+                TokioIo::new(stream),
+                TowerToHyperService::new(router.clone()),
+            );
+        let conn = graceful.watch(conn);
+        tokio::spawn(async move {
+            if let Err(e) = conn.await {
+                tracing::debug!(%remote, error = %e, "HTTP connection ended");
+            }
+            drop(slot);
+        });
+    }
+    drop(listener);
+    stopping.cancel();
+    graceful.shutdown().await;
+    Ok(())
 }

@@ -1,7 +1,7 @@
 //! The web viewer: `GET /` and `GET /ui/{file}`, a single page over the API, its files
 //! embedded in the binary (no network, no build step).
 //!
-//! The page is plain HTML, CSS and JavaScript (`ui/`): the API already is the model, so a
+//! The page is plain HTML, CSS and JavaScript modules (`ui/`): the API already is the model, so a
 //! front-end framework would add a build and a registry without adding a capability. Its
 //! responses carry a strict Content-Security-Policy (scripts, styles and connections from
 //! this origin only, no inline script), so that nothing a capture holds can run as code.
@@ -21,17 +21,30 @@ struct Asset {
 
 const INDEX: &str = include_str!("ui/index.html");
 
+const JS: &str = "text/javascript; charset=utf-8";
+
+/// A module of the page, by its name under `ui/`.
+macro_rules! module {
+    ($name:literal) => {
+        Asset {
+            name: $name,
+            media_type: JS,
+            body: include_str!(concat!("ui/", $name)),
+        }
+    };
+}
+
+/// The page's modules (`app.js` imports the others), the error recorder and the styles.
 const ASSETS: &[Asset] = &[
-    Asset {
-        name: "app.js",
-        media_type: "text/javascript; charset=utf-8",
-        body: include_str!("ui/app.js"),
-    },
-    Asset {
-        name: "errors.js",
-        media_type: "text/javascript; charset=utf-8",
-        body: include_str!("ui/errors.js"),
-    },
+    module!("api.js"),
+    module!("app.js"),
+    module!("capture.js"),
+    module!("captures.js"),
+    module!("dom.js"),
+    module!("errors.js"),
+    module!("reconstruct.js"),
+    module!("rig.js"),
+    module!("views.js"),
     Asset {
         name: "style.css",
         media_type: "text/css; charset=utf-8",
@@ -123,6 +136,21 @@ mod tests {
                 ASSETS.iter().any(|a| a.name == name),
                 "index.html loads /ui/{name}, which is not embedded"
             );
+        }
+        // Every module a module imports is embedded too.
+        for a in ASSETS {
+            for line in a.body.lines().filter(|l| l.starts_with("import ")) {
+                let name = line
+                    .split("from './")
+                    .nth(1)
+                    .and_then(|r| r.split('\'').next())
+                    .unwrap_or_else(|| panic!("{}: an import not of ./file.js: {line}", a.name));
+                assert!(
+                    ASSETS.iter().any(|b| b.name == name),
+                    "{} imports ./{name}, which is not embedded",
+                    a.name
+                );
+            }
         }
         // No inline script or handler: the policy would block them.
         assert!(!INDEX.contains("<script>"));

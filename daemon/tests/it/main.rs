@@ -22,6 +22,7 @@ mod handshake;
 mod http_api;
 mod http_events;
 mod http_inspection;
+mod http_limits;
 mod http_serve_bin;
 mod http_sim_sequencer;
 mod http_upload;
