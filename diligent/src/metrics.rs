@@ -114,9 +114,75 @@ pub fn rms_over_mask(
     if n == 0.0 { 0.0 } else { (s / n).sqrt() }
 }
 
+/// Depth against the truth over a mask: the absolute error, and the shape's error once the
+/// mean offset is taken out (how far the distance is off is a separate question from
+/// whether the surface is right: shading fixes the first only weakly).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct DepthError {
+    /// RMS of `depth - truth`, in the depth's units.
+    pub rms: f64,
+    /// Mean of `depth - truth`: positive where the estimate lies farther than the truth.
+    pub mean_offset: f64,
+    /// RMS of `depth - truth` less its mean: the shape's error.
+    pub shape_rms: f64,
+    /// The truth's range over the mask (largest less smallest).
+    pub extent: f64,
+}
+
+impl DepthError {
+    /// Compares `depth` with `truth` over `mask` (all zero for an empty mask).
+    pub fn compare(
+        depth: &ndarray::Array2<f32>,
+        truth: &ndarray::Array2<f32>,
+        mask: &ndarray::Array2<bool>,
+    ) -> DepthError {
+        let (mut s, mut s2, mut n) = (0.0, 0.0, 0.0);
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for ((d, t), &m) in depth.iter().zip(truth).zip(mask) {
+            if m {
+                let e = f64::from(*d) - f64::from(*t);
+                s += e;
+                s2 += e * e;
+                n += 1.0;
+                lo = lo.min(f64::from(*t));
+                hi = hi.max(f64::from(*t));
+            }
+        }
+        if n == 0.0 {
+            return DepthError {
+                rms: 0.0,
+                mean_offset: 0.0,
+                shape_rms: 0.0,
+                extent: 0.0,
+            };
+        }
+        let mean = s / n;
+        DepthError {
+            rms: (s2 / n).sqrt(),
+            mean_offset: mean,
+            shape_rms: (s2 / n - mean * mean).max(0.0).sqrt(),
+            extent: hi - lo,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn depth_error_separates_offset_from_shape() {
+        let mask = Array2::from_shape_fn((1, 4), |(_, x)| x < 3);
+        let truth = Array2::from_shape_vec((1, 4), vec![10.0f32, 12.0, 14.0, 99.0]).unwrap();
+        // Shifted by 1, one pixel 3 off on top: errors 1, 1, 4 (mean 2).
+        let depth = Array2::from_shape_vec((1, 4), vec![11.0f32, 13.0, 18.0, 0.0]).unwrap();
+        let e = DepthError::compare(&depth, &truth, &mask);
+        assert!((e.rms - 6f64.sqrt()).abs() < 1e-9, "{e:?}");
+        assert!((e.mean_offset - 2.0).abs() < 1e-9, "{e:?}");
+        assert!((e.shape_rms - 2f64.sqrt()).abs() < 1e-9, "{e:?}");
+        assert_eq!(e.extent, 4.0);
+        assert!((e.rms - rms_over_mask(&depth, &truth, &mask)).abs() < 1e-9);
+    }
 
     #[test]
     fn known_angles() {

@@ -2,7 +2,9 @@
 //! variant that discards shadowed and specular observations per pixel.
 //!
 //! Observations the sensor clipped (any channel at [`SATURATED`] of full scale) are left
-//! out of both fits: a clipped value says only "at least this bright".
+//! out of both fits: a clipped value says only "at least this bright". Under near lights
+//! ([`Classical::solve_near_with_albedo`]) least squares also leaves out attached shadows
+//! (`drop_attached_shadows`); under distant lights it stays Woodham's baseline as published.
 //!
 //! Both work on the prepared stack (dark frame subtracted, divided by the light
 //! intensities, see [`Prepared`]) and fit, per object pixel, the scaled normal `b = rho n`
@@ -117,7 +119,7 @@ impl Classical {
                         *o = [0, 1, 2].map(|c| f64::from(p.images[[k, c, y, x]]));
                         keep[k] = !saturated(&stack.frames[p.order[k]], fy, fx);
                     }
-                    *out = fit_pixel(&lights, &obs, &mut keep, method);
+                    *out = fit_pixel(&lights, &obs, &mut keep, method, false);
                 }
                 row
             })
@@ -176,7 +178,7 @@ impl Classical {
                             obs[k][c] = if keep[k] { v / inc.irradiance[c] } else { 0.0 };
                         }
                     }
-                    *out = fit_pixel(&lights, &obs, &mut keep, method);
+                    *out = fit_pixel(&lights, &obs, &mut keep, method, true);
                 }
                 row
             })
@@ -197,15 +199,25 @@ pub(crate) fn saturated(frame: &Array3<f32>, y: usize, x: usize) -> bool {
 }
 
 /// One pixel's fit: the normal from the grey values, the RGB albedo from per-channel fits on
-/// the same observations. `keep` comes in with the usable observations marked.
-fn fit_pixel(lights: &[[f64; 3]], obs: &[[f64; 3]], keep: &mut [bool], method: Method) -> [f32; 6] {
+/// the same observations. `keep` comes in with the usable observations marked. With
+/// `attached`, least squares leaves out what its own fit says faces away from the light
+/// ([`drop_attached_shadows`]).
+fn fit_pixel(
+    lights: &[[f64; 3]],
+    obs: &[[f64; 3]],
+    keep: &mut [bool],
+    method: Method,
+    attached: bool,
+) -> [f32; 6] {
     let mut out = [0.0f32; 6];
     let grey: Vec<f64> = obs
         .iter()
         .map(|o| GREY[0] * o[0] + GREY[1] * o[1] + GREY[2] * o[2])
         .collect();
-    if let Method::Robust(opt) = method {
-        select_robust(lights, &grey, keep, &opt);
+    match method {
+        Method::Robust(opt) => select_robust(lights, &grey, keep, &opt),
+        Method::LeastSquares if attached => drop_attached_shadows(lights, &grey, keep),
+        Method::LeastSquares => {}
     }
     let fallback = FALLBACK_NORMAL.map(f64::from);
     let n = fit(lights, &grey, keep)
@@ -284,6 +296,82 @@ fn solve3(a: [[f64; 3]; 3], r: [f64; 3]) -> Option<[f64; 3]> {
     }
     Some(x)
 }
+
+/// Least squares under the Lambertian model with its attached shadows,
+/// `I_k = max(0, l_k . b)`: from Woodham's fit, leave out the observations the fit says face
+/// away from their light (`l . b <= 0`, where the model predicts black whatever the albedo)
+/// and fit again, for as long as that lowers the model's squared error over every usable
+/// observation (at most [`ATTACHED_ROUNDS`] refits). The result is taken only where the last
+/// fit explains what it kept (relative residual at most [`ATTACHED_MAX_RESIDUAL`]); other
+/// pixels keep Woodham's fit. Under near LEDs every pixel has its own attached shadows, and
+/// keeping them biases the fit toward the camera: on a matte sphere seen through a pinhole
+/// this is 2.58 degrees against 0.31 (`bench/scenes.sh`). Highlights and cast shadows are
+/// kept: they are the robust fit's business.
+fn drop_attached_shadows(lights: &[[f64; 3]], v: &[f64], keep: &mut [bool]) {
+    let usable = keep.to_vec();
+    let shade = |b: &[f64; 3], k: usize| {
+        let l = lights[k];
+        l[0] * b[0] + l[1] * b[1] + l[2] * b[2]
+    };
+    let cost = |b: &[f64; 3]| -> f64 {
+        (0..v.len())
+            .filter(|&k| usable[k])
+            .map(|k| (v[k] - shade(b, k).max(0.0)).powi(2))
+            .sum()
+    };
+    let Some(mut b) = fit(lights, v, keep) else {
+        return;
+    };
+    let mut best = cost(&b);
+    let total: f64 = (0..v.len())
+        .filter(|&k| usable[k])
+        .map(|k| v[k] * v[k])
+        .sum();
+    let woodham_fits = best <= ATTACHED_MAX_RESIDUAL * total;
+    let mut kept = usable.clone();
+    let mut trial = vec![false; v.len()];
+    for _ in 0..ATTACHED_ROUNDS {
+        for (k, t) in trial.iter_mut().enumerate() {
+            *t = usable[k] && shade(&b, k) > 0.0;
+        }
+        if trial.iter().filter(|t| **t).count() < 4 || trial == kept {
+            break;
+        }
+        let Some(next) = fit(lights, v, &trial) else {
+            break;
+        };
+        let c = cost(&next);
+        // Also stops on a NaN cost.
+        if c.partial_cmp(&best) != Some(std::cmp::Ordering::Less) {
+            break;
+        }
+        kept.copy_from_slice(&trial);
+        (b, best) = (next, c);
+    }
+    let (mut r, mut t) = (0.0, 0.0);
+    for k in (0..v.len()).filter(|&k| kept[k]) {
+        r += (v[k] - shade(&b, k)).powi(2);
+        t += v[k] * v[k];
+    }
+    if (woodham_fits && r <= ATTACHED_MAX_RESIDUAL * t) || r <= ATTACHED_EXACT * t {
+        keep.copy_from_slice(&kept);
+    }
+}
+
+/// Refits of [`drop_attached_shadows`] at most.
+const ATTACHED_ROUNDS: usize = 4;
+
+/// [`drop_attached_shadows`]'s result is taken only where its fit leaves at most this
+/// fraction of the kept observations' squared values unexplained. With attached shadows
+/// left out a diffuse pixel fits to its noise; a pixel no Lambertian model explains (bare
+/// metal's highlights on black) has no attached shadows to find, and dropping its dark
+/// observations only lets the highlights pull harder (pinhole `lathe`: 36.7 degrees with
+/// this bound, 58.7 without).
+const ATTACHED_MAX_RESIDUAL: f64 = 0.1;
+
+/// ... or where Woodham's fit did not, but the refit explains the kept observations to this
+/// fraction: a diffuse pixel in the shadow of half its lights.
+const ATTACHED_EXACT: f64 = 0.01;
 
 /// Marks in `keep` (which comes in with the usable observations) the ones the robust fit
 /// uses: first the shadows (under `shadow_fraction` of the brightest) and the brightest
@@ -445,6 +533,77 @@ mod tests {
         let rb = mean_error(&stack, &Classical::robust().solve(&stack).unwrap(), &gt);
         assert!(ls > 2.0, "the scene should trouble least squares: {ls}");
         assert!(rb < 0.5 * ls, "robust {rb} vs least squares {ls}");
+    }
+
+    /// A pixel's observations under `lights` with normal `n`: diffuse with attached
+    /// shadows, plus `spec` times a sharp lobe around the mirror direction.
+    fn pixel(lights: &[[f64; 3]], n: [f64; 3], spec: f64) -> Vec<[f64; 3]> {
+        lights
+            .iter()
+            .map(|l| {
+                let d = (l[0] * n[0] + l[1] * n[1] + l[2] * n[2]).max(0.0);
+                let h = [l[0], l[1], l[2] + 1.0];
+                let hn = norm(h);
+                let nh = (h[0] * n[0] + h[1] * n[1] + h[2] * n[2]) / hn;
+                let v = 0.02 * d + spec * nh.max(0.0).powi(400);
+                [v; 3]
+            })
+            .collect()
+    }
+
+    fn ring(q: usize, polar_deg: f64) -> Vec<[f64; 3]> {
+        let (s, c) = polar_deg.to_radians().sin_cos();
+        (0..q)
+            .map(|k| {
+                let a = k as f64 * std::f64::consts::TAU / q as f64;
+                [s * a.cos(), s * a.sin(), c]
+            })
+            .collect()
+    }
+
+    fn angle(a: [f32; 6], n: [f64; 3]) -> f64 {
+        let d = f64::from(a[0]) * n[0] + f64::from(a[1]) * n[1] + f64::from(a[2]) * n[2];
+        d.clamp(-1.0, 1.0).acos().to_degrees()
+    }
+
+    #[test]
+    fn attached_shadows_are_left_out_of_the_near_fit() {
+        // 16 lights 40 deg off axis (the rig's ring); a normal 65 deg from the camera is in
+        // the attached shadow of about a third of them.
+        let lights = ring(16, 40.0);
+        let t = 65f64.to_radians();
+        let n = [t.sin() * 0.6, t.sin() * 0.8, t.cos()];
+        let obs = pixel(&lights, n, 0.0);
+        let shadowed = lights
+            .iter()
+            .filter(|l| l[0] * n[0] + l[1] * n[1] + l[2] * n[2] <= 0.0)
+            .count();
+        assert!(
+            shadowed >= 3,
+            "the pixel should have attached shadows: {shadowed}"
+        );
+        let woodham = fit_pixel(&lights, &obs, &mut [true; 16], Method::LeastSquares, false);
+        let near = fit_pixel(&lights, &obs, &mut [true; 16], Method::LeastSquares, true);
+        assert!(angle(woodham, n) > 3.0, "{}", angle(woodham, n));
+        assert!(angle(near, n) < 0.01, "{}", angle(near, n));
+    }
+
+    #[test]
+    fn a_highlight_on_black_keeps_woodhams_fit() {
+        // Bare metal: no diffuse light, a mirror lobe that catches two LEDs. Leaving out
+        // what the first fit calls "facing away" would fit the highlights alone.
+        let lights = ring(16, 40.0);
+        let t = 20f64.to_radians();
+        let n = [t.sin(), 0.0, t.cos()];
+        let obs: Vec<[f64; 3]> = pixel(&lights, n, 1.0)
+            .into_iter()
+            .map(|o| o.map(|v| v + 1e-4))
+            .collect();
+        let woodham = fit_pixel(&lights, &obs, &mut [true; 16], Method::LeastSquares, false);
+        let mut keep = [true; 16];
+        let near = fit_pixel(&lights, &obs, &mut keep, Method::LeastSquares, true);
+        assert_eq!(near, woodham);
+        assert!(keep.iter().all(|k| *k));
     }
 
     #[test]

@@ -14,7 +14,8 @@
 //!
 //! When `--out` is another folder, `mask.png` is copied there too so that `rigd eval` finds
 //! it. When DIR has `Normal_gt.npy` the mean angular error is printed, and with
-//! `depth_gt.npy` the depth's RMS error.
+//! `depth_gt.npy` the depth's RMS error, whole and with the mean offset taken out (the
+//! shape's error: the distance is what shading fixes least well).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -122,9 +123,9 @@ pub struct Report {
     pub error: Option<ErrorStats>,
     /// The lighting used and the near-field rounds.
     pub lighting: nearfield::Report,
-    /// RMS depth error against `depth_gt.npy` (millimetres) when DIR has one and depth was
-    /// integrated with a rig model.
-    pub depth_rms: Option<f64>,
+    /// Depth against `depth_gt.npy` (millimetres) when DIR has one and depth was integrated
+    /// with a rig model.
+    pub depth_error: Option<rig_diligent::metrics::DepthError>,
     /// With `--inspect`: what the inspection found.
     pub inspection: Option<rig_solve::inspect::Summary>,
 }
@@ -161,8 +162,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             e.median_deg
         );
     }
-    if let Some(d) = r.depth_rms {
-        println!("against depth_gt.npy: rms {d:.3} mm");
+    if let Some(d) = r.depth_error {
+        println!(
+            "against depth_gt.npy: rms {:.3} mm; shape {:.3} mm ({:.1} % of its {:.2} mm) once \
+             the mean offset {:+.3} mm is taken out",
+            d.rms,
+            d.shape_rms,
+            100.0 * d.shape_rms / d.extent.max(1e-9),
+            d.extent,
+            d.mean_offset
+        );
     }
     if let Some(i) = &r.inspection {
         println!(
@@ -206,7 +215,7 @@ pub fn reconstruct(args: &Args) -> anyhow::Result<Report> {
     let out = args.out.clone().unwrap_or_else(|| args.dir.clone());
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let (normal_npy, normal_png) = write_outputs(&out, normals, &stack.mask)?;
-    let mut depth_rms = None;
+    let mut depth_error = None;
     if let Some(depth) = &rec.depth {
         npy::write_map(&out.join("depth.npy"), depth)?;
         let mesh = Mesh::from_depth(depth, normals, &stack.mask, &rec.camera);
@@ -215,7 +224,7 @@ pub fn reconstruct(args: &Args) -> anyhow::Result<Report> {
         let gt = args.dir.join("depth_gt.npy");
         if gt.exists() && stack.rig.is_some() {
             let truth = npy::read_map(&gt)?;
-            depth_rms = Some(rig_diligent::metrics::rms_over_mask(
+            depth_error = Some(rig_diligent::metrics::DepthError::compare(
                 depth,
                 &truth,
                 &stack.mask,
@@ -247,7 +256,7 @@ pub fn reconstruct(args: &Args) -> anyhow::Result<Report> {
         normal_png,
         error,
         lighting: rec.report,
-        depth_rms,
+        depth_error,
         inspection,
     })
 }

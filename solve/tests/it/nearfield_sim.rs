@@ -85,7 +85,7 @@ fn robust_least_squares_on_a_matte_sphere_under_near_leds() {
 #[test]
 fn the_near_field_model_helps_on_glossy_and_flat_parts() {
     // Measured (96 px, mv12, seed 7): sphere robust 30.0 -> 7.2; steel-plate ls
-    // 38.7 -> 29.7; relief ls 12.8 -> 5.5.
+    // 38.7 -> 29.7; relief ls 12.8 -> 3.7.
     let (far, near, _, _) = compare("sphere", &Classical::robust());
     assert!(
         near < 10.0 && near < 0.5 * far,
@@ -101,7 +101,7 @@ fn the_near_field_model_helps_on_glossy_and_flat_parts() {
 fn near_field_perspective_solves_on_pinhole_renders() {
     // Measured (96 px, mv12, seed 7, pinhole, rig 110 mm up): lambertian-sphere robust
     // distant 13.58 -> near 0.27 deg, depth rms 0.69 mm of 16.4 mm; least squares bowl
-    // 9.12 -> 4.62, blobby 8.10 -> 4.33, relief 11.81 -> 3.40.
+    // 9.11 -> 4.26, blobby 8.10 -> 4.18, relief 11.80 -> 2.65.
     let sphere = render_pinhole("lambertian-sphere", 96);
     assert!(matches!(
         sphere.stack.rig.as_ref().unwrap().camera,
@@ -122,6 +122,28 @@ fn near_field_perspective_solves_on_pinhole_renders() {
         );
         assert!(near < 0.75 * far, "{scene} ls: near {near}, distant {far}");
     }
+}
+
+#[test]
+fn near_field_least_squares_leaves_out_attached_shadows() {
+    // Measured (96 px, mv12, seed 7): least squares near on lambertian-sphere 0.31 deg
+    // through the pinhole (2.58 while it kept attached shadows), 0.27 orthographic (17.16);
+    // the bound is 1.5. Metal has no attached shadows to find: steel-plate ls near
+    // stays 29.7 orthographic, below its distant 38.7.
+    let (far, near, rms, extent) = compare_on(
+        &render_pinhole("lambertian-sphere", 96),
+        "lambertian-sphere",
+        &Classical::least_squares(),
+    );
+    assert!(far > 5.0, "distant lights should cost the fit: {far}");
+    assert!(near < 1.5, "pinhole near-field least squares: {near} deg");
+    assert!(rms < 0.06 * extent, "depth rms {rms} mm of {extent} mm");
+    let (_, near, rms, extent) = compare("lambertian-sphere", &Classical::least_squares());
+    assert!(
+        near < 1.5,
+        "orthographic near-field least squares: {near} deg"
+    );
+    assert!(rms < 0.03 * extent, "depth rms {rms} mm of {extent} mm");
 }
 
 #[test]
