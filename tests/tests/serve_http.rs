@@ -258,6 +258,16 @@ async fn capture_over_http_follow_events_and_check_the_normals() {
         "depth rms {rms} mm"
     );
     assert!(shape < flat, "shape rms {shape} mm, a plane {flat} mm");
+    let gt = &capture["quality"]["ground_truth"];
+    let (rep_shape, rep_offset) = (
+        gt["depth_shape_rms_mm"].as_f64().unwrap(),
+        gt["depth_offset_mm"].as_f64().unwrap(),
+    );
+    assert!((shape - rep_shape).abs() < 1e-6, "{shape} vs {rep_shape}");
+    assert!(
+        (offset - rep_offset).abs() < 1e-6,
+        "{offset} vs {rep_offset}"
+    );
     let mesh = d.bytes(&format!("{location}/mesh.ply")).await;
     assert!(mesh.starts_with(b"ply\nformat binary_little_endian 1.0\n"));
 

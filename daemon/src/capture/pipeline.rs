@@ -210,18 +210,21 @@ pub(super) async fn after_capture(
     if let Some(gt) = &ground_truth {
         match ErrorStats::compare(&r.normals, gt, &stack.mask) {
             Ok(e) => {
+                let depth = match (&r.depth, &ground_truth_depth) {
+                    (Some(d), Some(t)) if stack.rig.is_some() && d.dim() == t.dim() => Some(
+                        rig_diligent::metrics::DepthError::compare(d, t, &stack.mask),
+                    ),
+                    _ => None,
+                };
                 meta.quality.ground_truth = Some(GroundTruthError {
                     pixels: e.pixels as u64,
                     mean_deg: e.mean_deg,
                     median_deg: e.median_deg,
                     under_10: e.under_10,
                     under_20: e.under_20,
-                    depth_rms_mm: match (&r.depth, &ground_truth_depth) {
-                        (Some(d), Some(t)) if stack.rig.is_some() && d.dim() == t.dim() => {
-                            Some(rig_diligent::metrics::rms_over_mask(d, t, &stack.mask))
-                        }
-                        _ => None,
-                    },
+                    depth_rms_mm: depth.map(|d| d.rms),
+                    depth_shape_rms_mm: depth.map(|d| d.shape_rms),
+                    depth_offset_mm: depth.map(|d| d.mean_offset),
                 })
             }
             Err(e) => tracing::warn!(id = %meta.id, error = %e, "no ground-truth comparison"),

@@ -24,7 +24,7 @@ use rig_diligent::{NormalMap, Stack};
 
 use crate::calib::mask::{MaskOptions, auto_mask};
 use crate::capture::{BoxError, BoxFuture, Captured, FrameInfo, FrameSink, Sequencer};
-use crate::hw::camera::{Camera, CameraError, CameraSettings, TriggerMode};
+use crate::hw::camera::{Camera, CameraSettings, TriggerMode};
 use crate::hw::lights::{LightController, MAX_LEDS, MAX_STEPS, Outcome, Sequence, Step, StepEvent};
 use crate::store::CaptureRequest;
 
@@ -250,13 +250,13 @@ impl RigSequencer {
             }
         }
         // A frame that no step asked for would shift every label after it: refuse.
-        match self.camera.next_frame(Duration::from_millis(20)).await {
-            Ok(f) => Err(format!(
+        match self.camera.poll_frame(Duration::from_millis(20)).await {
+            Ok(Some(f)) => Err(format!(
                 "the camera delivered frame {} that no step triggered; the capture is not stored",
                 f.frame_id
             )
             .into()),
-            Err(CameraError::Timeout(_)) => Ok(frames),
+            Ok(None) => Ok(frames),
             Err(e) => Err(e.into()),
         }
     }

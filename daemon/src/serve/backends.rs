@@ -24,6 +24,7 @@ use crate::capture::{BoxFuture, Reconstructor, Sequencer};
 use crate::config::{CameraSpec, Config, LightsSpec, MaskSpec};
 use crate::http::{Component, RigDescription, RigInfo};
 use crate::hw::camera::Camera;
+use crate::hw::camera::watch::WatchedCamera;
 use crate::hw::lights::LightController;
 use crate::hw::lights::port::PortSpec;
 use crate::hw::lights::serial::{SerialLights, SerialOptions};
@@ -111,10 +112,11 @@ pub async fn backends(config: &Config) -> anyhow::Result<Backends> {
     }
 }
 
-/// The rig as it is now: the controller's link and the camera's identity.
+/// The rig as it is now: the controller's link, the camera's identity and how its last
+/// calls went.
 struct LiveRig {
     lights: Arc<dyn LightController>,
-    camera: Arc<dyn Camera>,
+    camera: Arc<WatchedCamera>,
     controller_driver: String,
     port: String,
     model: Component,
@@ -148,12 +150,23 @@ impl RigInfo for LiveRig {
             _ => {}
         }
         let ci = self.camera.info();
+        let health = self.camera.health();
         let mut camera = Component {
             driver: ci.driver.clone(),
             description: ci.model.clone(),
-            up: true,
+            up: health.up(),
             details: Default::default(),
         };
+        if let Some(e) = &health.last_error {
+            camera.details.insert("last_error".into(), e.clone());
+        }
+        camera.details.insert(
+            "consecutive_failures".into(),
+            health.consecutive_failures.to_string(),
+        );
+        camera
+            .details
+            .insert("frames".into(), health.frames.to_string());
         camera
             .details
             .insert("size".into(), format!("{} x {}", ci.width, ci.height));
@@ -190,16 +203,17 @@ struct Parts {
 fn assemble(parts: Parts, solvers: SolverSet, mut warnings: Vec<String>) -> Backends {
     warnings.extend(solvers.warnings().iter().cloned());
     let rig_model = parts.calibration.rig.clone();
+    let camera = WatchedCamera::new(parts.camera);
     let sequencer = RigSequencer::new(
         parts.lights.clone(),
-        parts.camera.clone(),
+        camera.clone(),
         parts.calibration,
         parts.ground_truth,
         SequencerOptions::default(),
     );
     let info = LiveRig {
         lights: parts.lights.clone(),
-        camera: parts.camera,
+        camera,
         controller_driver: parts.controller_driver.into(),
         port: parts.port,
         model: solvers.component(),

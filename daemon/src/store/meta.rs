@@ -210,6 +210,12 @@ pub struct GroundTruthError {
     /// RMS error of the integrated depth against the true depth, millimetres.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub depth_rms_mm: Option<f64>,
+    /// The same once the mean offset is taken out (the shape's error), millimetres.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth_shape_rms_mm: Option<f64>,
+    /// Mean of depth less truth (positive: estimated farther), millimetres.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth_offset_mm: Option<f64>,
 }
 
 /// Quality figures: of the stack (known when the frames are in) and of the result.

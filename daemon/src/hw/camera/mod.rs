@@ -12,6 +12,8 @@
 //! - [`uvc`]: what the V4L2 backend decides without a device (format choice, control values,
 //!   stale-frame draining), tested on any machine.
 //! - `v4l2` (feature `v4l2`): UVC cameras through V4L2.
+//! - [`watch`]: [`watch::WatchedCamera`], any camera with a record of its last calls (down
+//!   after repeated failures), for `/v1/rig` and `/readyz`.
 //!
 //! A camera delivers linear frames: every backend undoes whatever response curve its device
 //! applies (sRGB, gamma) and converts Bayer, YUV or packed formats, so photometric stereo sees
@@ -21,6 +23,7 @@ pub mod convert;
 pub mod frame_ids;
 pub mod sim;
 pub mod uvc;
+pub mod watch;
 
 #[cfg(feature = "aravis")]
 pub mod aravis;
@@ -157,6 +160,16 @@ pub trait Camera: Send + Sync {
 
     /// The next complete frame, or an error after `timeout`.
     async fn next_frame(&self, timeout: Duration) -> Result<Frame, CameraError>;
+
+    /// A frame if one comes within `wait`, `None` if none does: for asking whether a frame
+    /// is there (no frame is the expected answer, not a failure of the camera).
+    async fn poll_frame(&self, wait: Duration) -> Result<Option<Frame>, CameraError> {
+        match self.next_frame(wait).await {
+            Ok(f) => Ok(Some(f)),
+            Err(CameraError::Timeout(_)) => Ok(None),
+            Err(e) => Err(e),
+        }
+    }
 
     /// Stops acquisition and drops frames not yet taken.
     async fn stop(&self) -> Result<(), CameraError>;
