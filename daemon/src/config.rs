@@ -24,6 +24,7 @@
 //! | `scene` | `lathe` (any `rig-sim scenes` name, or a scene file) | `RIGD_SCENE` | `--scene` |
 //! | `[gpio]` | the pin map of `hw::lights::gpio::GpioConfig::default()` | | |
 //! | `[inspection]` | `enabled = false`; the keys of `rig_solve::inspect::Options` | | |
+//! | `[robot]` | any address, 16 connections, 15 min idle; `allow` (addresses, CIDR networks), `max_connections`, `idle_timeout` | | |
 //! | `[sim_camera]` | orthographic, 96 px, rig16 at 78 mm; `projection`, `distance_mm`, `focal_px`, `size` | | |
 //!
 //! `calibration` is a folder holding `light_directions.txt` and `light_intensities.txt`
@@ -48,7 +49,7 @@ use std::time::Duration;
 
 use serde::Deserialize;
 
-pub use values::{ByteSize, CameraSpec, LightsSpec, MaskSpec, RobotListen};
+pub use values::{ByteSize, CameraSpec, LightsSpec, MaskSpec, RobotConfig, RobotListen};
 
 use crate::capture::InspectionConfig;
 use crate::hw::lights::gpio::GpioConfig;
@@ -103,6 +104,8 @@ pub struct Config {
     pub inspection: InspectionConfig,
     /// The simulated camera (`camera = sim`): projection, distance, focal length, size.
     pub sim_camera: SimCameraSettings,
+    /// The robot line server: who may connect, how many, how long idle.
+    pub robot: RobotConfig,
 }
 
 /// What went wrong loading the configuration; every message names its source.
@@ -239,6 +242,8 @@ struct Layer {
     inspection: Option<InspectionConfig>,
     /// File only: a table.
     sim_camera: Option<SimCameraSettings>,
+    /// File only: a table.
+    robot: Option<RobotConfig>,
 }
 
 /// Each key's environment variable and flag (none: no flag).
@@ -345,6 +350,7 @@ impl Layer {
             gpio: None,
             inspection: None,
             sim_camera: None,
+            robot: None,
             scene: get(env, "scene", |s| Ok(s.to_owned()))?,
         })
     }
@@ -372,6 +378,7 @@ impl Layer {
             gpio: None,
             inspection: None,
             sim_camera: None,
+            robot: None,
             scene: a.scene.clone(),
         }
     }
@@ -419,6 +426,9 @@ impl Layer {
         if let Some(c) = &self.sim_camera {
             c.check().or_else(|m| bad("sim_camera", m))?;
         }
+        if let Some(r) = &self.robot {
+            r.check().or_else(|m| bad("robot", m))?;
+        }
         Ok(())
     }
 
@@ -440,7 +450,8 @@ impl Layer {
             gpio,
             scene,
             inspection,
-            sim_camera
+            sim_camera,
+            robot
         );
         if let Some(r) = self.robot_listen {
             cfg.robot_listen = r.0;
@@ -524,6 +535,7 @@ impl Config {
             scene: DEFAULT_SCENE.to_owned(),
             inspection: InspectionConfig::default(),
             sim_camera: SimCameraSettings::default(),
+            robot: RobotConfig::default(),
         }
     }
 
@@ -604,9 +616,11 @@ impl Config {
         }
         if let Some(r) = self.robot_listen
             && !r.ip().is_loopback()
+            && self.robot.allow.is_empty()
         {
             w.push(format!(
-                "the robot line server on {r} has no authentication: bind it to the robot's network only"
+                "the robot line server on {r} takes connections from any address: bind it to \
+                 the robot's network or list the robots in [robot] allow"
             ));
         }
         w

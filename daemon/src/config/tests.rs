@@ -246,7 +246,7 @@ fn open_addresses_without_a_token_are_refused_unless_allowed() {
     let w = c.warnings();
     assert_eq!(w.len(), 2, "{w:?}");
     assert!(w[0].contains("without a token"));
-    assert!(w[1].contains("no authentication"));
+    assert!(w[1].contains("any address"), "{w:?}");
 }
 
 #[test]
@@ -380,6 +380,49 @@ fn the_sim_camera_table_picks_a_pinhole_and_refuses_nonsense() {
         ("[sim_camera]\nsize = 4\n", "size"),
     ] {
         let f = write(&dir, "bad-s.toml", text);
+        let e = resolve(&["--config", &f], &[]).unwrap_err().to_string();
+        assert!(e.contains(word), "{text}: {e}");
+    }
+}
+
+#[test]
+fn the_robot_table_lists_who_may_connect_and_refuses_nonsense() {
+    let c = resolve(&[], &[]).unwrap();
+    assert_eq!(c.robot.options(), crate::robot::RobotOptions::default());
+    let dir = tempfile::tempdir().unwrap();
+    let f = write(
+        &dir,
+        "r.toml",
+        "robot_listen = \"0.0.0.0:9100\"\n[robot]\nallow = [\"10.0.0.5\", \"192.168.7.0/24\"]\n\
+         max_connections = 2\nidle_timeout = \"5m\"\n",
+    );
+    let c = resolve(&["--config", &f], &[]).unwrap();
+    let o = c.robot.options();
+    assert_eq!(o.max_connections, 2);
+    assert_eq!(o.idle_timeout, Duration::from_secs(300));
+    let ip = |s: &str| s.parse::<std::net::IpAddr>().unwrap();
+    assert!(crate::robot::allowed(&o.allow, ip("10.0.0.5")));
+    assert!(crate::robot::allowed(&o.allow, ip("192.168.7.200")));
+    assert!(crate::robot::allowed(&o.allow, ip("::ffff:192.168.7.9")));
+    assert!(!crate::robot::allowed(&o.allow, ip("10.0.0.6")));
+    assert!(!crate::robot::allowed(&o.allow, ip("127.0.0.1")));
+    // An allow-list is the answer to the open robot port's warning.
+    assert!(
+        !c.warnings().iter().any(|w| w.contains("robot")),
+        "{:?}",
+        c.warnings()
+    );
+    let f = write(&dir, "open.toml", "robot_listen = \"0.0.0.0:9100\"\n");
+    let open = resolve(&["--config", &f], &[]).unwrap();
+    assert!(open.warnings().iter().any(|w| w.contains("[robot] allow")));
+    for (text, word) in [
+        ("[robot]\nallow = [\"robot-1\"]\n", "neither an address"),
+        ("[robot]\nallow = \"10.0.0.5\"\n", "invalid type"),
+        ("[robot]\nmax_connections = 0\n", "max_connections"),
+        ("[robot]\nidle_timeout = \"10ms\"\n", "idle_timeout"),
+        ("[robot]\nallowed = []\n", "allowed"),
+    ] {
+        let f = write(&dir, "bad-r.toml", text);
         let e = resolve(&["--config", &f], &[]).unwrap_err().to_string();
         assert!(e.contains(word), "{text}: {e}");
     }

@@ -256,9 +256,98 @@ pub(super) fn parse_duration(s: &str) -> Result<std::time::Duration, String> {
         .map_err(|e| format!("{s:?} is not a duration like 30s or 2m ({e})"))
 }
 
+/// The robot line server as the configuration file's `[robot]` table sets it; every key
+/// optional (the defaults of [`crate::robot::RobotOptions`]).
+#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    /// Addresses (`10.0.0.5`) and networks (`10.0.0.0/24`, `fd00::/8`) robots may connect
+    /// from; empty or absent: any.
+    #[serde(default)]
+    pub allow: Vec<AllowedNet>,
+    /// Robots connected at once.
+    pub max_connections: Option<usize>,
+    /// A connection idle this long (no line, no capture in flight) is closed.
+    #[serde(default, deserialize_with = "duration")]
+    pub idle_timeout: Option<std::time::Duration>,
+}
+
+impl RobotConfig {
+    /// Checks ranges.
+    pub fn check(&self) -> Result<(), String> {
+        if let Some(n) = self.max_connections
+            && !(1..=1024).contains(&n)
+        {
+            return Err(format!("max_connections {n} is outside 1..=1024"));
+        }
+        if let Some(d) = self.idle_timeout
+            && d < std::time::Duration::from_secs(1)
+        {
+            return Err(format!(
+                "idle_timeout {} is under 1s",
+                humantime::format_duration(d)
+            ));
+        }
+        Ok(())
+    }
+
+    /// The server's options: these keys over the defaults.
+    pub fn options(&self) -> crate::robot::RobotOptions {
+        let mut o = crate::robot::RobotOptions {
+            allow: self.allow.iter().map(|a| a.0).collect(),
+            ..Default::default()
+        };
+        if let Some(n) = self.max_connections {
+            o.max_connections = n;
+        }
+        if let Some(d) = self.idle_timeout {
+            o.idle_timeout = d;
+        }
+        o
+    }
+}
+
+/// One entry of `[robot] allow`: an address (a network of one) or a CIDR network.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct AllowedNet(pub ipnet::IpNet);
+
+impl FromStr for AllowedNet {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let s = s.trim();
+        if let Ok(n) = s.parse::<ipnet::IpNet>() {
+            return Ok(AllowedNet(n.trunc()));
+        }
+        s.parse::<std::net::IpAddr>()
+            .map(|a| AllowedNet(ipnet::IpNet::from(a)))
+            .map_err(|_| {
+                format!("{s:?} is neither an address (10.0.0.5) nor a network (10.0.0.0/24)")
+            })
+    }
+}
+
+impl<'de> Deserialize<'de> for AllowedNet {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        String::deserialize(d)?
+            .parse()
+            .map_err(serde::de::Error::custom)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn robot_allow_entries_are_addresses_or_networks() {
+        let n = |s: &str| s.parse::<AllowedNet>().map(|a| a.0.to_string());
+        assert_eq!(n("10.0.0.5").unwrap(), "10.0.0.5/32");
+        assert_eq!(n(" 10.0.0.77/24 ").unwrap(), "10.0.0.0/24");
+        assert_eq!(n("fd00::1").unwrap(), "fd00::1/128");
+        let e = n("10.0.0.0/33").unwrap_err();
+        assert!(e.contains("neither an address"), "{e}");
+        assert!(n("robot-1").is_err());
+    }
 
     #[test]
     fn specs_round_trip_and_explain_themselves() {

@@ -2,6 +2,7 @@
 //! talk to vision systems: the robot connects as client and sends ASCII lines; the rig
 //! answers with lines. Every line ends in CR LF (CR or LF alone is accepted from the
 //! robot); a line is at most [`RobotOptions::max_line`] bytes; empty lines are ignored.
+//! There is no token: [`RobotOptions::allow`] lists the addresses robots may connect from.
 //!
 //! # Format
 //! ```text
@@ -42,9 +43,12 @@ pub use reply::Reply;
 
 use crate::capture::Scheduler;
 
-/// Limits of the robot server.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// Limits of the robot server, and who may connect.
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub struct RobotOptions {
+    /// Networks (and single addresses, as /32 or /128) a robot may connect from; empty:
+    /// any. Others are told `ERR - forbidden ...` and closed before a line is read.
+    pub allow: Vec<ipnet::IpNet>,
     /// Longest line accepted, in bytes, terminator excluded.
     pub max_line: usize,
     /// Robots connected at once; one more is told `ERR - busy ...` and closed.
@@ -61,6 +65,7 @@ pub struct RobotOptions {
 impl Default for RobotOptions {
     fn default() -> Self {
         RobotOptions {
+            allow: Vec::new(),
             max_line: 512,
             max_connections: 16,
             idle_timeout: Duration::from_secs(15 * 60),
@@ -98,6 +103,20 @@ pub async fn run(
                 continue;
             }
         };
+        if !allowed(&options.allow, peer.ip()) {
+            tracing::warn!(%peer, "robot connection from an address not in robot.allow");
+            let line = Reply::err(
+                None,
+                "forbidden",
+                format!("{} may not connect: it is not in robot.allow", peer.ip()),
+            )
+            .to_line();
+            tasks.spawn(async move {
+                let _ = stream.write_all(line.as_bytes()).await;
+                let _ = stream.shutdown().await;
+            });
+            continue;
+        }
         let Ok(permit) = room.clone().try_acquire_owned() else {
             let line = Reply::err(
                 None,
@@ -114,9 +133,9 @@ pub async fn run(
             });
             continue;
         };
-        let (sched, stop) = (scheduler.clone(), stop.clone());
+        let (sched, stop, opts) = (scheduler.clone(), stop.clone(), options.clone());
         tasks.spawn(async move {
-            connection::serve(stream, peer.to_string(), sched, options, stop).await;
+            connection::serve(stream, peer.to_string(), sched, opts, stop).await;
             drop(permit);
         });
     }
@@ -124,6 +143,13 @@ pub async fn run(
     tasks.close();
     tasks.wait().await;
     Ok(())
+}
+
+/// Whether `ip` may connect under `allow` (empty: everyone). IPv4 peers of a dual-stack
+/// socket arrive as IPv4-mapped IPv6 addresses and are matched as IPv4.
+pub fn allowed(allow: &[ipnet::IpNet], ip: std::net::IpAddr) -> bool {
+    let ip = ip.to_canonical();
+    allow.is_empty() || allow.iter().any(|n| n.contains(&ip))
 }
 
 #[cfg(test)]

@@ -252,6 +252,33 @@ async fn connections_past_the_limit_are_told_and_closed() {
 }
 
 #[tokio::test]
+async fn addresses_outside_the_allow_list_are_told_and_closed() {
+    let robot = RobotOptions {
+        allow: vec!["10.0.0.0/8".parse().unwrap()],
+        ..Default::default()
+    };
+    let s = server(FakeSequencer::new(), Default::default(), robot).await;
+    let mut c = Client::connect(s.addr).await;
+    assert_eq!(
+        c.line().await,
+        "ERR - forbidden 127.0.0.1 may not connect: it is not in robot.allow\r\n"
+    );
+    assert_eq!(c.line().await, "", "closed before a line is read");
+    // Listed, the same client is served.
+    let robot = RobotOptions {
+        allow: vec![
+            "10.0.0.0/8".parse().unwrap(),
+            "127.0.0.1/32".parse().unwrap(),
+        ],
+        ..Default::default()
+    };
+    let s = server(FakeSequencer::new(), Default::default(), robot).await;
+    let mut c = Client::connect(s.addr).await;
+    c.send(b"STATUS\r\n").await;
+    assert!(c.line().await.starts_with("STATUS "));
+}
+
+#[tokio::test]
 async fn an_idle_connection_is_told_and_closed_but_not_while_a_capture_runs() {
     let robot = RobotOptions {
         idle_timeout: Duration::from_millis(300),

@@ -37,7 +37,7 @@ pub use backends::{Backends, backends};
 use crate::capture::{Scheduler, SchedulerOptions};
 use crate::config::Config;
 use crate::http::{self, AppState, HttpOptions};
-use crate::robot::{self, RobotOptions};
+use crate::robot;
 use crate::store::{Reconciliation, Store};
 
 /// How long the stop may take, step by step.
@@ -208,7 +208,7 @@ impl Server {
             tokio::spawn(robot::run(
                 l,
                 scheduler.clone(),
-                RobotOptions::default(),
+                config.robot.options(),
                 async move { s.cancelled().await },
             ))
         });
