@@ -24,6 +24,7 @@
 //! | `scene` | `lathe` (any `rig-sim scenes` name, or a scene file) | `RIGD_SCENE` | `--scene` |
 //! | `[gpio]` | the pin map of `hw::lights::gpio::GpioConfig::default()` | | |
 //! | `[inspection]` | `enabled = false`; the keys of `rig_solve::inspect::Options` | | |
+//! | `[retention]` | keep everything; `max_age` (e.g. `30d`), `max_captures`, `interval` (`10m`) | | |
 //! | `[robot]` | any address, 16 connections, 15 min idle; `allow` (addresses, CIDR networks), `max_connections`, `idle_timeout` | | |
 //! | `[sim_camera]` | orthographic, 96 px, rig16 at 78 mm; `projection`, `distance_mm`, `focal_px`, `size` | | |
 //!
@@ -52,6 +53,7 @@ use serde::Deserialize;
 pub use values::{ByteSize, CameraSpec, LightsSpec, MaskSpec, RobotConfig, RobotListen};
 
 use crate::capture::InspectionConfig;
+use crate::capture::retention::RetentionPolicy;
 use crate::hw::lights::gpio::GpioConfig;
 use crate::serve::sim::SimCameraSettings;
 use rig_solve::SolverKind;
@@ -106,6 +108,8 @@ pub struct Config {
     pub sim_camera: SimCameraSettings,
     /// The robot line server: who may connect, how many, how long idle.
     pub robot: RobotConfig,
+    /// Which finished captures are deleted, by age or count.
+    pub retention: RetentionPolicy,
 }
 
 /// What went wrong loading the configuration; every message names its source.
@@ -244,6 +248,8 @@ struct Layer {
     sim_camera: Option<SimCameraSettings>,
     /// File only: a table.
     robot: Option<RobotConfig>,
+    /// File only: a table.
+    retention: Option<RetentionPolicy>,
 }
 
 /// Each key's environment variable and flag (none: no flag).
@@ -351,6 +357,7 @@ impl Layer {
             inspection: None,
             sim_camera: None,
             robot: None,
+            retention: None,
             scene: get(env, "scene", |s| Ok(s.to_owned()))?,
         })
     }
@@ -379,6 +386,7 @@ impl Layer {
             inspection: None,
             sim_camera: None,
             robot: None,
+            retention: None,
             scene: a.scene.clone(),
         }
     }
@@ -429,6 +437,9 @@ impl Layer {
         if let Some(r) = &self.robot {
             r.check().or_else(|m| bad("robot", m))?;
         }
+        if let Some(r) = &self.retention {
+            r.check().or_else(|m| bad("retention", m))?;
+        }
         Ok(())
     }
 
@@ -451,7 +462,8 @@ impl Layer {
             scene,
             inspection,
             sim_camera,
-            robot
+            robot,
+            retention
         );
         if let Some(r) = self.robot_listen {
             cfg.robot_listen = r.0;
@@ -536,6 +548,7 @@ impl Config {
             inspection: InspectionConfig::default(),
             sim_camera: SimCameraSettings::default(),
             robot: RobotConfig::default(),
+            retention: RetentionPolicy::default(),
         }
     }
 

@@ -25,11 +25,13 @@
 //!   a camera (`crate::hw`), with its [`sequencer::Calibration`].
 //! - [`inspection`]: whether a capture is inspected, and what `meta.json` records of it.
 //! - [`fake`]: a fake rig and solver for tests.
+//! - [`retention`]: finished captures deleted by age or count (`[retention]`).
 
 pub mod event;
 pub mod fake;
 pub mod inspection;
 mod pipeline;
+pub mod retention;
 mod rig_loop;
 pub mod scheduler;
 pub mod sequencer;

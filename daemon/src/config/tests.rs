@@ -427,3 +427,28 @@ fn the_robot_table_lists_who_may_connect_and_refuses_nonsense() {
         assert!(e.contains(word), "{text}: {e}");
     }
 }
+
+#[test]
+fn the_retention_table_sets_limits_and_refuses_nonsense() {
+    let c = resolve(&[], &[]).unwrap();
+    assert!(!c.retention.enabled(), "nothing is deleted unless asked");
+    let dir = tempfile::tempdir().unwrap();
+    let f = write(
+        &dir,
+        "k.toml",
+        "[retention]\nmax_age = \"30days\"\nmax_captures = 5000\ninterval = \"1h\"\n",
+    );
+    let c = resolve(&["--config", &f], &[]).unwrap();
+    assert_eq!(c.retention.max_age, Some(Duration::from_secs(30 * 86_400)));
+    assert_eq!(c.retention.max_captures, Some(5000));
+    assert_eq!(c.retention.interval, Some(Duration::from_secs(3600)));
+    for (text, word) in [
+        ("[retention]\nmax_captures = 0\n", "max_captures"),
+        ("[retention]\nmax_age = \"forever\"\n", "not a duration"),
+        ("[retention]\nkeep = 3\n", "keep"),
+    ] {
+        let f = write(&dir, "bad-k.toml", text);
+        let e = resolve(&["--config", &f], &[]).unwrap_err().to_string();
+        assert!(e.contains(word), "{text}: {e}");
+    }
+}

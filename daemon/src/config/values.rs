@@ -242,7 +242,7 @@ pub(super) fn byte_size<'de, D: serde::Deserializer<'de>>(
 }
 
 /// A duration from a TOML string (`30s`, `2m`, `1m 30s`).
-pub(super) fn duration<'de, D: serde::Deserializer<'de>>(
+pub(crate) fn duration<'de, D: serde::Deserializer<'de>>(
     d: D,
 ) -> Result<Option<std::time::Duration>, D::Error> {
     let s = String::deserialize(d)?;

@@ -220,6 +220,11 @@ impl Server {
             .lights
             .clone()
             .map(|l| tokio::spawn(inputs::follow(l, scheduler.clone(), stop.clone())));
+        let retention_task = tokio::spawn(crate::capture::retention::run(
+            scheduler.clone(),
+            config.retention.clone(),
+            stop.clone(),
+        ));
         tracing::info!(
             http = %config.listen,
             robot = %robot_addr,
@@ -258,6 +263,12 @@ impl Server {
         }
         if let Some(t) = input_task {
             let _ = t.await;
+        }
+        if tokio::time::timeout(options.drain, retention_task)
+            .await
+            .is_err()
+        {
+            tracing::warn!("the retention sweep is still deleting; leaving it");
         }
         if tokio::time::timeout(options.finish, scheduler.shutdown())
             .await
