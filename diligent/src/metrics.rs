@@ -104,14 +104,7 @@ pub fn rms_over_mask(
     b: &ndarray::Array2<f32>,
     mask: &ndarray::Array2<bool>,
 ) -> f64 {
-    let (mut s, mut n) = (0.0, 0.0);
-    for ((x, y), &m) in a.iter().zip(b).zip(mask) {
-        if m {
-            s += (f64::from(*x) - f64::from(*y)).powi(2);
-            n += 1.0;
-        }
-    }
-    if n == 0.0 { 0.0 } else { (s / n).sqrt() }
+    DepthError::compare(a, b, mask).rms
 }
 
 /// Depth against the truth over a mask: the absolute error, and the shape's error once the
