@@ -365,7 +365,7 @@ const ATTACHED_ROUNDS: usize = 4;
 /// fraction of the kept observations' squared values unexplained. With attached shadows
 /// left out a diffuse pixel fits to its noise; a pixel no Lambertian model explains (bare
 /// metal's highlights on black) has no attached shadows to find, and dropping its dark
-/// observations only lets the highlights pull harder (pinhole `lathe`: 36.7 degrees with
+/// observations only lets the highlights pull harder (pinhole `lathe`: 37.2 degrees with
 /// this bound, 58.7 without).
 const ATTACHED_MAX_RESIDUAL: f64 = 0.1;
 

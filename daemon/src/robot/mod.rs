@@ -34,7 +34,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use tokio::io::AsyncWriteExt;
-use tokio::net::TcpListener;
+use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::Semaphore;
 use tokio_util::sync::CancellationToken;
 use tokio_util::task::TaskTracker;
@@ -94,7 +94,7 @@ pub async fn run(
             _ = &mut shutdown => break,
             a = listener.accept() => a,
         };
-        let (mut stream, peer) = match accepted {
+        let (stream, peer) = match accepted {
             Ok(a) => a,
             Err(e) => {
                 // Out of file descriptors and the like: wait rather than spin.
@@ -105,32 +105,16 @@ pub async fn run(
         };
         if !allowed(&options.allow, peer.ip()) {
             tracing::warn!(%peer, "robot connection from an address not in robot.allow");
-            let line = Reply::err(
-                None,
-                "forbidden",
-                format!("{} may not connect: it is not in robot.allow", peer.ip()),
-            )
-            .to_line();
-            tasks.spawn(async move {
-                let _ = stream.write_all(line.as_bytes()).await;
-                let _ = stream.shutdown().await;
-            });
+            let why = format!("{} may not connect: it is not in robot.allow", peer.ip());
+            refuse(&tasks, stream, Reply::err(None, "forbidden", why));
             continue;
         }
         let Ok(permit) = room.clone().try_acquire_owned() else {
-            let line = Reply::err(
-                None,
-                "busy",
-                format!(
-                    "too many robot connections (at most {})",
-                    options.max_connections
-                ),
-            )
-            .to_line();
-            tasks.spawn(async move {
-                let _ = stream.write_all(line.as_bytes()).await;
-                let _ = stream.shutdown().await;
-            });
+            let why = format!(
+                "too many robot connections (at most {})",
+                options.max_connections
+            );
+            refuse(&tasks, stream, Reply::err(None, "busy", why));
             continue;
         };
         let (sched, stop, opts) = (scheduler.clone(), stop.clone(), options.clone());
@@ -143,6 +127,16 @@ pub async fn run(
     tasks.close();
     tasks.wait().await;
     Ok(())
+}
+
+/// Tells a connection it is refused, and closes it (on a task, so a robot that does not
+/// read cannot hold up the accept loop).
+fn refuse(tasks: &TaskTracker, mut stream: TcpStream, reply: Reply) {
+    let line = reply.to_line();
+    tasks.spawn(async move {
+        let _ = stream.write_all(line.as_bytes()).await;
+        let _ = stream.shutdown().await;
+    });
 }
 
 /// Whether `ip` may connect under `allow` (empty: everyone). IPv4 peers of a dual-stack

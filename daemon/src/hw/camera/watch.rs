@@ -8,7 +8,7 @@
 //! nothing.
 
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, SystemTime};
+use std::time::Duration;
 
 use async_trait::async_trait;
 
@@ -18,16 +18,12 @@ use super::{Camera, CameraError, CameraInfo, CameraSettings, Frame};
 pub const DOWN_AFTER: u32 = 3;
 
 /// How the camera's calls have gone lately.
-#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct CameraHealth {
     /// Failed calls since the last success.
     pub consecutive_failures: u32,
-    /// The last failure's message.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    /// The last failure's message (kept after the camera recovers).
     pub last_error: Option<String>,
-    /// When the last frame arrived.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub last_frame: Option<SystemTime>,
     /// Whether the backend said the camera is gone, since the last frame.
     pub disconnected: bool,
     /// Frames delivered since start.
@@ -67,7 +63,6 @@ impl WatchedCamera {
             Ok(_) if frame => {
                 *h = CameraHealth {
                     frames: h.frames + 1,
-                    last_frame: Some(SystemTime::now()),
                     last_error: h.last_error.take(),
                     ..CameraHealth::default()
                 };
