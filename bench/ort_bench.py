@@ -40,6 +40,9 @@ def main() -> None:
     z = 0.5 + 0.5 * rng.random(q)
     r = np.sqrt(1 - z * z)
     lights = np.stack([r * np.cos(az), r * np.sin(az), z], -1)[None].astype(np.float32)
+    # Contract v2 takes a direction per pixel: the constant map of each frame's direction.
+    if len(sess.get_inputs()[[i.name for i in sess.get_inputs()].index("lights")].shape) == 5:
+        lights = np.ascontiguousarray(np.broadcast_to(lights[..., None, None], (1, q, 3, s, s)))
     mask = np.ones((1, 1, s, s), dtype=np.float32)
     feed = {"images": images, "lights": lights, "mask": mask}
 

@@ -1,25 +1,28 @@
-"""Prints bench/run.sh's results as a Markdown table: table.py RESULTS.jsonl MODEL.onnx THREADS."""
+"""Prints bench/run.sh's results as a Markdown table: table.py RESULTS.jsonl THREADS."""
 
 import json
 import subprocess
 import sys
 
 rows = [json.loads(l) for l in open(sys.argv[1]) if l.strip()]
-card = json.load(open(sys.argv[2].rsplit(".", 1)[0] + ".json"))
 cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), "?")
-print(f"model: {sys.argv[2]} (profile {card.get('profile')}, width {card['config'].get('width')}, "
-      f"{card.get('parameters')} parameters, sha256 {card['onnx_sha256'][:12]})")
-print(f"machine: {cpu}, {subprocess.check_output(['nproc']).decode().strip()} cores; threads {sys.argv[3]}")
-print()
-print("| images | region | tract s | ORT s | tract / ORT | tract MiB | ORT MiB | solver s | solver MiB | tile |")
-print("|---|---|---|---|---|---|---|---|---|---|")
-key = lambda r: (r["q"], r["size"])
-by = {}
-for r in rows:
-    by.setdefault(key(r), {})[r["runtime"]] = r
-for (q, s), d in sorted(by.items()):
-    t, o, v = d.get("tract"), d.get("onnxruntime"), d.get("tract-solver")
-    ratio = f"{t['median_s'] / o['median_s']:.2f}" if t and o else "-"
-    f = lambda r, k: f"{r[k]:.3f}" if r and k.endswith("_s") else (f"{r[k]:.0f}" if r else "-")
-    print(f"| {q} | {s}x{s} | {f(t,'median_s')} | {f(o,'median_s')} | {ratio} | {f(t,'peak_rss_mb')} "
-          f"| {f(o,'peak_rss_mb')} | {f(v,'median_s')} | {f(v,'peak_rss_mb')} | {v['tile'] if v else '-'} |")
+print(f"machine: {cpu}, {subprocess.check_output(['nproc']).decode().strip()} cores; threads {sys.argv[2]}")
+for model in dict.fromkeys(r["model"] for r in rows):
+    card = json.load(open(model.rsplit(".", 1)[0] + ".json"))
+    print()
+    print(f"model: {model} (profile {card.get('profile')}, width {card['config'].get('width')}, "
+          f"{card.get('parameters')} parameters, sha256 {card['onnx_sha256'][:12]})")
+    print()
+    print("| images | region | solver s | ORT s | solver / ORT | native s | tract s | solver MiB | ORT MiB | tile |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    by = {}
+    for r in rows:
+        if r["model"] == model:
+            by.setdefault((r["q"], r["size"]), {})[r["runtime"]] = r
+    for (q, s), d in sorted(by.items()):
+        v, o, n, t = (d.get(k) for k in ("native-solver", "onnxruntime", "native", "tract"))
+        ratio = f"**{v['median_s'] / o['median_s']:.2f}**" if v and o else "-"
+        sec = lambda r: f"{r['median_s']:.3f}" if r else "-"
+        mib = lambda r: f"{r['peak_rss_mb']:.0f}" if r else "-"
+        print(f"| {q} | {s}x{s} | {sec(v)} | {sec(o)} | {ratio} | {sec(n)} | {sec(t)} | {mib(v)} "
+              f"| {mib(o)} | {v['tile'] if v else '-'} |")

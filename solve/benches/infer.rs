@@ -1,8 +1,9 @@
-//! Inference time and peak memory of the network through tract, for `bench/run.sh`.
+//! Inference time and peak memory of the network, for `bench/run.sh`.
 //!
 //! `cargo bench -p rig-solve --bench infer -- --q 16 --size 128 --threads 2 [--runs 5]
-//! [--model PATH] [--solver]` prints one JSON line. Without `--solver` it times the bare
-//! network (one plan for 1 x Q x 3 x S x S, as ONNX Runtime gets it in `bench/ort_bench.py`);
+//! [--model PATH] [--solver] [--executor native|tract]` prints one JSON line. Without
+//! `--solver` it times the bare network on random inputs with a full mask (for tract one
+//! plan for 1 x Q x 3 x S x S), as ONNX Runtime gets it in `bench/ort_bench.py`;
 //! with `--solver` it times the whole CNN solver on a synthetic sphere filling the S x S
 //! region (preprocessing, tiling, pasting). Run one configuration per process, so that the
 //! peak resident memory (`VmHWM`) is that configuration's.
@@ -13,7 +14,8 @@ use std::time::Instant;
 use clap::Parser;
 use ndarray::{Array2, Array3, Array4, Array5, ArrayD};
 use rig_diligent::Stack;
-use rig_solve::{Cnn, CnnOptions, Solver};
+use rig_solve::cnn::Evaluate;
+use rig_solve::{Cnn, CnnExecutor, CnnOptions, Solver};
 
 #[derive(Parser)]
 struct Args {
@@ -35,6 +37,9 @@ struct Args {
     /// Time the whole solver instead of the bare network.
     #[arg(long)]
     solver: bool,
+    /// `native` (the MT-PS-CNN executor) or `tract` (the reference).
+    #[arg(long, default_value = "native")]
+    executor: String,
     /// `cargo bench` passes this; ignored.
     #[arg(long)]
     bench: bool,
@@ -81,8 +86,14 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 fn main() {
     let args = Args::parse();
+    let executor = match args.executor.as_str() {
+        "native" => CnnExecutor::Native,
+        "tract" => CnnExecutor::Tract,
+        other => panic!("--executor is native or tract, not {other}"),
+    };
     let options = CnnOptions {
         threads: args.threads,
+        executor,
         ..CnnOptions::default()
     };
     let cnn = match &args.model {
@@ -137,10 +148,13 @@ fn main() {
         let shape = cnn.network().expect("local").lights_shape(q, s, s);
         let lights = ArrayD::from_shape_fn(shape, |i| ls[i[1]][i[2]]);
         let mask = Array4::from_elem((1, 1, s, s), 1.0f32);
+        let network: &dyn Evaluate = match cnn.native() {
+            Some(n) => n,
+            None => cnn.network().expect("local"),
+        };
         for i in 0..=args.runs {
             let t = Instant::now();
-            cnn.network()
-                .expect("local")
+            network
                 .run(images.clone(), lights.clone(), mask.clone())
                 .unwrap();
             if i > 0 {
@@ -154,7 +168,11 @@ fn main() {
         "{{\"runtime\": \"{}\", \"q\": {q}, \"size\": {s}, \"threads\": {}, \"runs\": {}, \
          \"median_s\": {:.4}, \"min_s\": {:.4}, \"first_s\": {:.4}, \"peak_rss_mb\": {:.1}, \
          \"tile\": {}}}",
-        if args.solver { "tract-solver" } else { "tract" },
+        if args.solver {
+            format!("{}-solver", args.executor)
+        } else {
+            args.executor.clone()
+        },
         args.threads,
         args.runs,
         median(times.clone()),

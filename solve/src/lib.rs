@@ -1,7 +1,8 @@
 //! Photometric stereo as a library, with no tokio, HTTP or hardware: surface normals from a
-//! stack through MT-PS-CNN (tract-onnx, the default), Woodham's least squares or a robust
-//! least squares behind one [`Solver`] trait; near-field lighting from the rig model
-//! (per-pixel light directions and fall-off); depth by normal integration; meshes.
+//! stack through MT-PS-CNN (the default; a native executor, tract-onnx for other graphs),
+//! Woodham's least squares or a robust least squares behind one [`Solver`] trait;
+//! near-field lighting from the rig model (per-pixel light directions and fall-off); depth
+//! by normal integration; meshes.
 //!
 //! ```no_run
 //! use rig_solve::{self as solve, LightSelection, SolverKind};
@@ -20,7 +21,7 @@
 //! - [`lights`]: [`LightSelection`] (`--lights all|16|LIST`), farthest-point spreading.
 //! - [`preprocess`]: canonical order `azimuth-v1`, cropping, `rms-v1`.
 //! - [`classical`]: least squares and robust least squares.
-//! - [`cnn`]: the network: model card, contract check, plan cache, tiling.
+//! - [`cnn`]: the network: model card, contract check, the native executor and tract, tiling.
 //! - [`nearfield`]: per-pixel lighting from the rig model and the normals-depth alternation
 //!   ([`nearfield::reconstruct`]).
 //! - [`integrate`]: depth from normals (orthographic and pinhole; faer's sparse Cholesky).
@@ -50,7 +51,7 @@ use ndarray::Array2;
 use rig_diligent::{NormalMap, RigModel, Stack};
 
 pub use self::classical::Classical;
-pub use self::cnn::{Cnn, CnnOptions};
+pub use self::cnn::{Cnn, CnnExecutor, CnnOptions};
 pub use self::error::{Result, SolveError};
 pub use self::lights::LightSelection;
 pub use self::mesh::Mesh;

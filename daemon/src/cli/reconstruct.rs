@@ -26,7 +26,7 @@ use rig_diligent::{ErrorStats, NormalMap, npy, png};
 
 use crate::infer::{Encoding, Fallback, RemoteCnn, RemoteConfig};
 use rig_solve::nearfield::{self, Lighting};
-use rig_solve::{self as solve, CnnOptions, LightSelection, Mesh, SolverKind};
+use rig_solve::{self as solve, CnnExecutor, CnnOptions, LightSelection, Mesh, SolverKind};
 
 /// Arguments of `rigd reconstruct`.
 #[derive(Debug, Clone, clap::Args)]
@@ -53,6 +53,10 @@ pub struct Args {
     /// Tile side in pixels for the network; default: from the memory the images need.
     #[arg(long)]
     pub tile: Option<usize>,
+    /// What runs the network in this process: `auto` (the native executor for the MT-PS-CNN
+    /// family, tract for any other graph), `native`, or `tract` (the reference).
+    #[arg(long, default_value = "auto", value_parser = parse_executor)]
+    pub executor: CnnExecutor,
     /// Run the network on interleaved subsets of about this many images and average the
     /// normals, when there are more lights than that; default: the most images the model
     /// was trained on (its card); 0: one pass over all.
@@ -262,6 +266,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn parse_executor(s: &str) -> Result<CnnExecutor, String> {
+    CnnExecutor::parse(s).ok_or_else(|| format!("{s:?} is not auto, native or tract"))
+}
+
 /// Reads, solves and writes; the library half of [`run`].
 pub fn reconstruct(args: &Args) -> anyhow::Result<Report> {
     let stack = rig_diligent::read_folder(&args.dir)
@@ -273,6 +281,7 @@ pub fn reconstruct(args: &Args) -> anyhow::Result<Report> {
     }
     options.tile = args.tile;
     options.subset = args.subset;
+    options.executor = args.executor;
     // The network on a server (with its fallback), or a solver in this process.
     enum Run {
         Remote(Box<RemoteCnn>),

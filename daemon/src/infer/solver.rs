@@ -16,7 +16,7 @@ use super::{Fallback, RemoteNetwork, RemoteOptions};
 pub struct Computed {
     /// The solver that produced them: `cnn`, or the classical fallback (`ls`, `robust`).
     pub solver: String,
-    /// `remote: kserve-v2 URL MODEL/VERSION`, `local: tract, N threads`, or the fallback
+    /// `remote: kserve-v2 URL MODEL/VERSION`, `local: native, N threads`, or the fallback
     /// with the server's error (`local fallback: ...`).
     pub inference: String,
 }

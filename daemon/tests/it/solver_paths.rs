@@ -46,6 +46,7 @@ pub(crate) fn args(dir: &Path, out: &Path, solver: SolverKind, subset: Option<us
         out: Some(out.to_path_buf()),
         threads: None,
         tile: None,
+        executor: rig_solve::CnnExecutor::Auto,
         subset,
         lighting: Lighting::Auto,
         max_rounds: 8,

@@ -1,15 +1,17 @@
-//! MT-PS-CNN through tract-onnx: load and check a model, preprocess (`rms-v1`,
+//! MT-PS-CNN: load and check a model (tract-onnx), preprocess (`rms-v1`,
 //! `azimuth-v1`), crop to the mask, tile with a halo, run, paste back.
 //!
 //! # Layout
 //! - [`card`]: the model card and its checks.
-//! - [`evaluate`]: [`Evaluate`], where the network runs (tract here, or an inference server).
+//! - [`evaluate`]: [`Evaluate`], where the network runs (here, or an inference server).
 //! - [`network`]: the ONNX graph's contract check, the plan cache, running on every core.
+//! - [`native`]: the native executor of the MT-PS-CNN family (the default where it applies).
 //! - [`tiles`]: equal overlapping tiles that join without seams.
 //! - this file: [`Cnn`], the [`Solver`].
 
 pub mod card;
 pub mod evaluate;
+pub mod native;
 pub mod network;
 pub mod tiles;
 
@@ -21,6 +23,7 @@ use rig_diligent::{NormalMap, RigModel, Stack};
 
 use self::card::{Contract, ModelCard};
 pub use self::evaluate::Evaluate;
+use self::native::Native;
 use self::network::Network;
 use super::error::{Result, SolveError};
 use super::preprocess::{Prepared, Rect, rms_normalise};
@@ -37,6 +40,9 @@ const MAX_TILE: usize = 1024;
 /// of one activation times the 3 to 3.5 activations that live at once (measured peak
 /// resident memory, `bench/README.md`), rounded up.
 const BYTES_PER_ACTIVATION: usize = 4 * 4;
+/// Bytes per image and pixel of a tile's inputs under the native executor, which holds its
+/// features a band at a time: images and lights (6 floats), in the window and its source.
+const NATIVE_BYTES_PER_INPUT: usize = 6 * 4 * 2;
 /// Channels assumed when the card does not give the width.
 const DEFAULT_WIDTH: usize = 128;
 
@@ -54,7 +60,7 @@ pub const EMBEDDED: Option<(&[u8], &[u8])> = None;
 /// How the CNN runs.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct CnnOptions {
-    /// Threads for tract's matrix products; default: every core.
+    /// Threads for the network (either executor); default: every core.
     pub threads: usize,
     /// Tile side in pixels (input window, halo included); `None` picks one from
     /// `memory_mb`, the number of images and the network's width.
@@ -67,6 +73,32 @@ pub struct CnnOptions {
     /// ([`ModelCard::trained_images`]; one pass when the card does not say); `Some(0)`: one
     /// pass over all.
     pub subset: Option<usize>,
+    /// Which executor runs a local model.
+    pub executor: CnnExecutor,
+}
+
+/// Which executor runs a model in this process.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum CnnExecutor {
+    /// The native executor when the graph is the MT-PS-CNN family, tract otherwise.
+    #[default]
+    Auto,
+    /// tract, the reference, for any graph of the contract.
+    Tract,
+    /// The native executor; loading fails when the graph is not the family.
+    Native,
+}
+
+impl CnnExecutor {
+    /// Parses `auto`, `tract` or `native`.
+    pub fn parse(name: &str) -> Option<CnnExecutor> {
+        match name {
+            "auto" => Some(CnnExecutor::Auto),
+            "tract" => Some(CnnExecutor::Tract),
+            "native" => Some(CnnExecutor::Native),
+            _ => None,
+        }
+    }
 }
 
 impl Default for CnnOptions {
@@ -76,6 +108,7 @@ impl Default for CnnOptions {
             tile: None,
             memory_mb: 2048,
             subset: None,
+            executor: CnnExecutor::Auto,
         }
     }
 }
@@ -105,8 +138,12 @@ pub struct Cnn {
 /// Where a [`Cnn`]'s network runs.
 #[derive(Debug)]
 enum Engine {
-    /// In this process, through tract (boxed: a network is some hundred bytes).
-    Local(Box<Network>),
+    /// In this process: tract, or the native executor where it runs the graph (boxed: a
+    /// network is some hundred bytes).
+    Local {
+        network: Box<Network>,
+        native: Option<Box<Native>>,
+    },
     /// Elsewhere ([`Cnn::with_evaluator`]).
     Other(Box<dyn Evaluate>),
 }
@@ -114,7 +151,10 @@ enum Engine {
 impl Engine {
     fn evaluator(&self) -> &dyn Evaluate {
         match self {
-            Engine::Local(n) => n.as_ref(),
+            Engine::Local {
+                native: Some(n), ..
+            } => n.as_ref(),
+            Engine::Local { network, .. } => network.as_ref(),
             Engine::Other(e) => e.as_ref(),
         }
     }
@@ -140,9 +180,28 @@ impl Cnn {
         card.check(onnx, label)?;
         let version = card.version().expect("checked");
         let network = Network::load(onnx, label, options.threads, version)?;
+        let native = match options.executor {
+            CnnExecutor::Tract => None,
+            choice => match Native::from_onnx(onnx, &card, options.threads)? {
+                Ok(n) => Some(Box::new(n)),
+                Err(why) if choice == CnnExecutor::Auto => {
+                    tracing::info!(model = %label.display(), %why, "tract runs this model");
+                    None
+                }
+                Err(why) => {
+                    return Err(SolveError::Contract {
+                        path: label.to_path_buf(),
+                        message: format!("the native executor cannot run this graph: {why}"),
+                    });
+                }
+            },
+        };
         Ok(Cnn {
             card,
-            engine: Engine::Local(Box::new(network)),
+            engine: Engine::Local {
+                network: Box::new(network),
+                native,
+            },
             options,
             source: label.to_path_buf(),
         })
@@ -189,11 +248,22 @@ impl Cnn {
         &self.source
     }
 
-    /// The in-process network (plan cache, threads); `None` when another evaluator runs it.
+    /// The in-process tract network (plan cache, threads); `None` when another evaluator
+    /// runs it. The native executor, when it runs the model, leaves its plan cache empty.
     pub fn network(&self) -> Option<&Network> {
         match &self.engine {
-            Engine::Local(n) => Some(n.as_ref()),
+            Engine::Local { network, .. } => Some(network.as_ref()),
             Engine::Other(_) => None,
+        }
+    }
+
+    /// The native executor, when it runs this model.
+    pub fn native(&self) -> Option<&Native> {
+        match &self.engine {
+            Engine::Local {
+                native: Some(n), ..
+            } => Some(n.as_ref()),
+            _ => None,
         }
     }
 
@@ -210,7 +280,10 @@ impl Cnn {
             return t.max(2 * halo + 1);
         }
         let width = self.card.config.width.unwrap_or(DEFAULT_WIDTH).max(1);
-        let per_pixel = q.max(1) * width * BYTES_PER_ACTIVATION;
+        let per_pixel = match self.native() {
+            Some(_) => q.max(1) * NATIVE_BYTES_PER_INPUT,
+            None => q.max(1) * width * BYTES_PER_ACTIVATION,
+        };
         let pixels = self.options.memory_mb * (1 << 20) / per_pixel;
         let side = ((pixels as f64).sqrt() as usize / 8) * 8;
         side.clamp(floor, MAX_TILE)
@@ -350,6 +423,31 @@ impl Cnn {
                 continue;
             }
             ran += 1;
+            if let Some(native) = self.native() {
+                // Views, and one direction per frame where that is what there is: no copies.
+                let window = images
+                    .slice(s![.., .., t.rows.clone(), t.cols.clone()])
+                    .insert_axis(Axis(0));
+                let window_mask = mask
+                    .slice(s![t.rows.clone(), t.cols.clone()])
+                    .mapv(|m| if m { 1.0f32 } else { 0.0 })
+                    .insert_axis(Axis(0))
+                    .insert_axis(Axis(0));
+                let frames;
+                let tile_lights = match lights {
+                    PassLights::Frames(l) => {
+                        frames = Array3::from_shape_fn((1, q, 3), |(_, k, c)| l[k][c]).into_dyn();
+                        frames.view()
+                    }
+                    PassLights::Pixels(m) => m
+                        .slice(s![.., .., t.rows.clone(), t.cols.clone()])
+                        .insert_axis(Axis(0))
+                        .into_dyn(),
+                };
+                let out = native.forward(window, tile_lights, window_mask.view())?;
+                paste(&mut normals, &out, t);
+                continue;
+            }
             let window = images
                 .slice(s![.., .., t.rows.clone(), t.cols.clone()])
                 .insert_axis(Axis(0))
@@ -365,13 +463,7 @@ impl Cnn {
                 .engine
                 .evaluator()
                 .run(window, tile_lights, window_mask)?;
-            for y in t.own_rows.clone() {
-                for x in t.own_cols.clone() {
-                    for c in 0..3 {
-                        normals[[y, x, c]] = out[[0, c, y - t.rows.start, x - t.cols.start]];
-                    }
-                }
-            }
+            paste(&mut normals, &out, t);
         }
         tracing::debug!(tiles = tiles.len(), ran, q, h, w, "cnn pass");
         let stats = PassStats {
@@ -406,6 +498,17 @@ impl Cnn {
                 .as_standard_layout()
                 .into_owned()
                 .into_dyn(),
+        }
+    }
+}
+
+/// Copies the part of a tile's output (1 x 3 x rows x cols) the tile owns into `normals`.
+fn paste(normals: &mut Array3<f32>, out: &Array4<f32>, t: &tiles::Tile) {
+    for y in t.own_rows.clone() {
+        for x in t.own_cols.clone() {
+            for c in 0..3 {
+                normals[[y, x, c]] = out[[0, c, y - t.rows.start, x - t.cols.start]];
+            }
         }
     }
 }

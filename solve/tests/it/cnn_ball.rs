@@ -142,10 +142,24 @@ fn tiles_join_without_seams() {
             "({y}, {x}) {v:?}"
         );
     }
-    // Equal tiles: one plan for all of them.
-    assert_eq!(tiled_solver.network().expect("local").cached_plans(), 1);
-    let _ = tiled_solver.solve(stack).unwrap();
-    assert_eq!(tiled_solver.network().expect("local").cached_plans(), 1);
+    // Equal tiles: one tract plan for all of them (the native executor needs none).
+    assert_eq!(tiled_solver.network().expect("local").cached_plans(), 0);
+    let tract = Cnn::embedded(CnnOptions {
+        tile: Some(24),
+        executor: rig_solve::CnnExecutor::Tract,
+        ..CnnOptions::default()
+    })
+    .unwrap()
+    .unwrap();
+    let tract_tiled = tract.solve(stack).unwrap();
+    let d = max_diff(&whole, &tract_tiled);
+    assert!(
+        d < 1e-4,
+        "tract's tiles differ from the native whole by {d}"
+    );
+    assert_eq!(tract.network().expect("local").cached_plans(), 1);
+    let _ = tract.solve(stack).unwrap();
+    assert_eq!(tract.network().expect("local").cached_plans(), 1);
 }
 
 #[test]
