@@ -14,8 +14,9 @@
 use std::fs;
 use std::path::Path;
 
-use ndarray::{Array2, Array3};
+use ndarray::{Array2, Array3, s};
 
+use crate::window::{Rect, Window, mask_bbox};
 use crate::{Error, NormalMap, Result, Stack, lightfile, npy, png};
 
 /// File names inside a DiLiGenT folder.
@@ -47,22 +48,37 @@ pub struct Frames {
     pub dark: Option<Array3<f32>>,
 }
 
-/// Decodes many PNG frames on all cores, keeping their order.
-fn read_frames_parallel(dir: &Path, names: &[String]) -> Result<Vec<Array3<f32>>> {
+/// Decodes many PNG frames on all cores, keeping their order; with `window`, each frame is
+/// checked against the full frame size and only the window's part of it is kept.
+fn read_frames_parallel(
+    dir: &Path,
+    names: &[String],
+    window: Option<&Window>,
+) -> Result<Vec<Array3<f32>>> {
     let threads = std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(1);
     let chunk = names.len().div_ceil(threads).max(1);
+    let read = |name: &String| -> Result<Array3<f32>> {
+        let frame = png::read_frame(&dir.join(name))?;
+        match window {
+            None => Ok(frame),
+            Some(w) => {
+                let (h, wd, _) = frame.dim();
+                if (h, wd) != w.full {
+                    return Err(Error::Inconsistent(format!(
+                        "frame {name} is {h}x{wd}, the mask is {}x{}",
+                        w.full.0, w.full.1
+                    )));
+                }
+                Ok(w.cut3(&frame))
+            }
+        }
+    };
     std::thread::scope(|s| {
         let handles: Vec<_> = names
             .chunks(chunk)
-            .map(|part| {
-                s.spawn(move || {
-                    part.iter()
-                        .map(|n| png::read_frame(&dir.join(n)))
-                        .collect::<Result<Vec<_>>>()
-                })
-            })
+            .map(|part| s.spawn(move || part.iter().map(read).collect::<Result<Vec<_>>>()))
             .collect();
         let mut out = Vec::with_capacity(names.len());
         for h in handles {
@@ -81,7 +97,7 @@ pub fn read_frames(dir: &Path) -> Result<Frames> {
             dir.join(names::FILENAMES).display()
         )));
     }
-    let frames = read_frames_parallel(dir, &names)?;
+    let frames = read_frames_parallel(dir, &names, None)?;
     let mask_path = dir.join(names::MASK);
     let mask = if mask_path.exists() {
         Some(png::read_mask(&mask_path)?)
@@ -108,18 +124,83 @@ pub fn read_frames(dir: &Path) -> Result<Frames> {
 /// callers that want to tell the two apart use [`read_frames`].
 pub fn read_folder(dir: &Path) -> Result<Stack> {
     let f = read_frames(dir)?;
-    let lights = lightfile::read_triples(&dir.join(names::DIRECTIONS))?;
-    let intensities = lightfile::read_triples(&dir.join(names::INTENSITIES))?;
     let (h, w, _) = f.frames[0].dim();
     let mask = f.mask.unwrap_or_else(|| Array2::from_elem((h, w), true));
+    assemble(dir, f.names, f.frames, mask, f.dark, read_rig_model(dir)?)
+}
+
+/// Reads a DiLiGenT folder keeping only the mask's bounding box grown by `margin` pixels of
+/// every frame, so that a small object in a large frame costs memory for the object alone:
+/// each frame is decoded, cut and dropped in turn. The stack's rig model is that of the
+/// window ([`crate::RigModel::crop`]); the [`Window`] puts its maps back into the frame.
+/// Without `mask.png`, or with an empty mask, the window is the whole frame.
+pub fn read_folder_window(dir: &Path, margin: usize) -> Result<(Stack, Window)> {
+    let mask_path = dir.join(names::MASK);
+    let full_mask = if mask_path.exists() {
+        png::read_mask(&mask_path)?
+    } else {
+        return read_folder(dir).map(|s| {
+            let window = Window::whole(s.height(), s.width());
+            (s, window)
+        });
+    };
+    let (h, w) = full_mask.dim();
+    let window = Window {
+        region: mask_bbox(&full_mask).map_or(Rect::full(h, w), |b| b.grow(margin, h, w)),
+        full: (h, w),
+    };
+    let names = lightfile::read_filenames(&dir.join(names::FILENAMES))?;
+    if names.is_empty() {
+        return Err(Error::Inconsistent(format!(
+            "{} lists no frames",
+            dir.join(names::FILENAMES).display()
+        )));
+    }
+    let frames = read_frames_parallel(dir, &names, Some(&window))?;
+    let r = window.region;
+    let mask = full_mask.slice(s![r.y0..r.y1, r.x0..r.x1]).to_owned();
+    let dark_path = dir.join(names::DARK);
+    let dark = if dark_path.exists() {
+        let d = png::read_frame(&dark_path)?;
+        if (d.dim().0, d.dim().1) != (h, w) {
+            return Err(Error::Inconsistent(format!(
+                "the dark frame is {:?}, the mask is {h}x{w}",
+                d.dim()
+            )));
+        }
+        Some(window.cut3(&d))
+    } else {
+        None
+    };
+    let rig = match read_rig_model(dir)? {
+        Some(mut m) => {
+            // Checked against the full frame before it is cut down to the window.
+            m.validate(names.len(), h, w)?;
+            Some(m.crop(r.y0, r.x0, r.height(), r.width()))
+        }
+        None => None,
+    };
+    let stack = assemble(dir, names, frames, mask, dark, rig)?;
+    Ok((stack, window))
+}
+
+/// A validated stack from its parts and the folder's light files.
+fn assemble(
+    dir: &Path,
+    names: Vec<String>,
+    frames: Vec<Array3<f32>>,
+    mask: Array2<bool>,
+    dark: Option<Array3<f32>>,
+    rig: Option<crate::RigModel>,
+) -> Result<Stack> {
     let mut stack = Stack {
-        names: f.names,
-        frames: f.frames,
-        lights,
-        intensities,
+        names,
+        frames,
+        lights: lightfile::read_triples(&dir.join(names::DIRECTIONS))?,
+        intensities: lightfile::read_triples(&dir.join(names::INTENSITIES))?,
         mask,
-        dark: f.dark,
-        rig: read_rig_model(dir)?,
+        dark,
+        rig,
     };
     stack.validate()?;
     Ok(stack)
@@ -244,5 +325,63 @@ mod tests {
             e.contains("3 frames but 3 names, 2 light directions"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn a_window_keeps_the_objects_part_of_every_frame() {
+        let q = 4;
+        let (h, w) = (24, 30);
+        let mut s = Stack {
+            names: (0..q).map(|k| format!("{:03}.png", k + 1)).collect(),
+            frames: (0..q)
+                .map(|k| {
+                    Array3::from_shape_fn((h, w, 3), |(y, x, c)| {
+                        ((k + y * 3 + x + c) % 11) as f32 / 11.0
+                    })
+                })
+                .collect(),
+            lights: vec![
+                [0.0, 0.0, 1.0],
+                [0.6, 0.0, 0.8],
+                [0.0, -0.6, 0.8],
+                [-0.6, 0.0, 0.8],
+            ],
+            intensities: vec![[1.0, 1.1, 0.9]; q],
+            mask: Array2::from_shape_fn((h, w), |(y, x)| {
+                (8..13).contains(&y) && (10..21).contains(&x)
+            }),
+            dark: Some(Array3::from_shape_fn((h, w, 3), |(y, x, _)| {
+                (y + x) as f32 * 1e-3
+            })),
+            rig: None,
+        };
+        s.mask[[9, 12]] = false;
+        let dir = tempfile::tempdir().unwrap();
+        write_folder(dir.path(), &s).unwrap();
+        let whole = read_folder(dir.path()).unwrap();
+        let (cut, window) = read_folder_window(dir.path(), 3).unwrap();
+        let r = window.region;
+        assert_eq!((r.y0, r.x0, r.y1, r.x1), (5, 7, 16, 24));
+        assert_eq!(window.full, (h, w));
+        assert_eq!(window.paste2(&cut.mask), whole.mask);
+        for (a, b) in whole.frames.iter().zip(&cut.frames) {
+            assert_eq!(window.cut3(a), *b);
+        }
+        assert_eq!(window.cut3(whole.dark.as_ref().unwrap()), cut.dark.unwrap());
+        assert_eq!(cut.lights, whole.lights);
+
+        // A frame of another size is an error that names it, not a panic.
+        let other = tempfile::tempdir().unwrap();
+        write_folder(other.path(), &s).unwrap();
+        let small = Array3::<f32>::zeros((10, 12, 3));
+        png::write_frame16(&other.path().join("003.png"), small.view()).unwrap();
+        let e = read_folder_window(other.path(), 3).unwrap_err().to_string();
+        assert!(e.contains("003.png is 10x12"), "{e}");
+
+        // Without a mask the window is the whole frame.
+        std::fs::remove_file(dir.path().join(names::MASK)).unwrap();
+        let (all, window) = read_folder_window(dir.path(), 3).unwrap();
+        assert!(window.is_whole());
+        assert_eq!(all.frames, whole.frames);
     }
 }

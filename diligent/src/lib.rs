@@ -21,6 +21,8 @@
 //! - [`metrics`]: per-pixel angular error and the summary figures DiLiGenT reports.
 //! - [`rig_model`]: `rig_model.json`, the near-light and camera model a capture carries.
 //! - [`testdata`]: where the real test data (DiLiGenT) is found, for every crate's tests.
+//! - [`window`]: rectangles of a frame and the window a stack is read through (the object's
+//!   part of a large frame).
 //! - [`error`]: [`Error`], what can go wrong reading or writing.
 
 pub mod error;
@@ -32,12 +34,14 @@ pub mod png;
 pub mod rig_model;
 pub mod stack;
 pub mod testdata;
+pub mod window;
 
 pub use error::Error;
-pub use folder::{read_folder, write_folder};
+pub use folder::{read_folder, read_folder_window, write_folder};
 pub use metrics::{ErrorStats, angular_error_map};
 pub use rig_model::RigModel;
 pub use stack::{NormalMap, Stack};
+pub use window::{Rect, Window};
 
 /// Result type of this crate.
 pub type Result<T> = std::result::Result<T, Error>;

@@ -4,6 +4,7 @@
 
 use ndarray::{Array2, Array3, Array4, s};
 use rig_diligent::Stack;
+pub use rig_diligent::window::{Rect, mask_bbox};
 
 use super::error::{Result, SolveError};
 
@@ -51,75 +52,6 @@ pub fn canonical_order(lights: &[[f32; 3]]) -> Vec<usize> {
         start = end;
     }
     idx
-}
-
-/// A rectangle of pixels: rows `y0..y1`, columns `x0..x1`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub struct Rect {
-    /// First row.
-    pub y0: usize,
-    /// First column.
-    pub x0: usize,
-    /// One past the last row.
-    pub y1: usize,
-    /// One past the last column.
-    pub x1: usize,
-}
-
-impl Rect {
-    /// Height in rows.
-    pub fn height(&self) -> usize {
-        self.y1 - self.y0
-    }
-
-    /// Width in columns.
-    pub fn width(&self) -> usize {
-        self.x1 - self.x0
-    }
-
-    /// This rectangle with height and width rounded up to multiples of `quantum`, growing
-    /// down and right, then up and left, as far as an `h` x `w` image allows.
-    pub fn round_up(&self, quantum: usize, h: usize, w: usize) -> Rect {
-        let fit = |a: usize, b: usize, n: usize| {
-            let want = (b - a).div_ceil(quantum.max(1)) * quantum.max(1);
-            let b2 = (a + want).min(n);
-            let a2 = b2.saturating_sub(want);
-            (a2.min(a), b2)
-        };
-        let (y0, y1) = fit(self.y0, self.y1, h);
-        let (x0, x1) = fit(self.x0, self.x1, w);
-        Rect { y0, x0, y1, x1 }
-    }
-
-    /// This rectangle grown by `margin` on every side, clipped to a `h` x `w` image.
-    pub fn grow(&self, margin: usize, h: usize, w: usize) -> Rect {
-        Rect {
-            y0: self.y0.saturating_sub(margin),
-            x0: self.x0.saturating_sub(margin),
-            y1: (self.y1 + margin).min(h),
-            x1: (self.x1 + margin).min(w),
-        }
-    }
-}
-
-/// The bounding box of the object pixels, or `None` for an empty mask.
-pub fn mask_bbox(mask: &Array2<bool>) -> Option<Rect> {
-    let mut r: Option<Rect> = None;
-    for ((y, x), &m) in mask.indexed_iter() {
-        if m {
-            let b = r.get_or_insert(Rect {
-                y0: y,
-                x0: x,
-                y1: y + 1,
-                x1: x + 1,
-            });
-            b.y0 = b.y0.min(y);
-            b.x0 = b.x0.min(x);
-            b.y1 = b.y1.max(y + 1);
-            b.x1 = b.x1.max(x + 1);
-        }
-    }
-    r
 }
 
 /// A stack made ready for a solver: frames in canonical order, cropped, dark frame
@@ -218,25 +150,27 @@ impl Prepared {
 pub fn rms_normalise(images: &mut Array4<f32>) {
     let (q, c, h, w) = images.dim();
     let n = (q * c) as f64;
-    for y in 0..h {
-        for x in 0..w {
-            let mut sum = 0.0f64;
-            for k in 0..q {
-                for ch in 0..c {
-                    sum += f64::from(images[[k, ch, y, x]]).powi(2);
-                }
-            }
-            let rms = (sum / n).sqrt();
-            let scale = if rms > RMS_FLOOR {
-                (1.0 / rms) as f32
-            } else {
-                0.0
-            };
-            for k in 0..q {
-                for ch in 0..c {
-                    images[[k, ch, y, x]] *= scale;
-                }
-            }
+    // Plane by plane (contiguous rows), not pixel by pixel across planes: the same sums.
+    let mut sum = Array2::<f64>::zeros((h, w));
+    for plane in images
+        .outer_iter()
+        .flat_map(|frame| frame.into_outer_iter())
+    {
+        ndarray::Zip::from(&mut sum)
+            .and(&plane)
+            .for_each(|s, &v| *s += f64::from(v).powi(2));
+    }
+    let scale = sum.mapv(|s| {
+        let rms = (s / n).sqrt();
+        if rms > RMS_FLOOR {
+            (1.0 / rms) as f32
+        } else {
+            0.0
+        }
+    });
+    for mut frame in images.outer_iter_mut() {
+        for mut plane in frame.outer_iter_mut() {
+            plane *= &scale;
         }
     }
 }

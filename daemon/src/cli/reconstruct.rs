@@ -12,6 +12,10 @@
 //! - with `--inspect`: the inspection files (`rig_solve::inspect::files::FILES`: albedo,
 //!   gradient, curvature, relief, defect score and list, with their PNG views).
 //!
+//! Without `--rti` and `--inspect` only the mask's bounding box (grown by
+//! [`WINDOW_MARGIN`]) of each frame is kept once decoded, so a small object in a large frame
+//! costs memory for the object alone; the outputs are full-frame all the same.
+//!
 //! When `--out` is another folder, `mask.png` is copied there too so that `rigd eval` finds
 //! it. When DIR has `Normal_gt.npy` the mean angular error is printed, and with
 //! `depth_gt.npy` the depth's RMS error, whole and with the mean offset taken out (the
@@ -22,7 +26,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use rig_diligent::folder::{names, read_ground_truth};
-use rig_diligent::{ErrorStats, NormalMap, npy, png};
+use rig_diligent::{ErrorStats, NormalMap, Window, npy, png};
 
 use crate::infer::{Encoding, Fallback, RemoteCnn, RemoteConfig};
 use rig_solve::nearfield::{self, Lighting};
@@ -270,10 +274,25 @@ fn parse_executor(s: &str) -> Result<CnnExecutor, String> {
     CnnExecutor::parse(s).ok_or_else(|| format!("{s:?} is not auto, native or tract"))
 }
 
+/// Pixels kept around the mask's bounding box when a folder is read through a window: more
+/// than any solver looks past the object (the CNN: its receptive radius, then rounding up to
+/// a multiple of 8), so the window solves exactly as the whole frame.
+pub const WINDOW_MARGIN: usize = 32;
+
 /// Reads, solves and writes; the library half of [`run`].
 pub fn reconstruct(args: &Args) -> anyhow::Result<Report> {
-    let stack = rig_diligent::read_folder(&args.dir)
-        .with_context(|| format!("reading {}", args.dir.display()))?;
+    // A small object in a large frame costs memory for its window alone; RTI and the
+    // inspection maps cover the whole frame, so they read all of it.
+    let (stack, window) = if args.rti.is_some() || args.inspect {
+        let s = rig_diligent::read_folder(&args.dir);
+        s.map(|s| {
+            let w = Window::whole(s.height(), s.width());
+            (s, w)
+        })
+    } else {
+        rig_diligent::read_folder_window(&args.dir, WINDOW_MARGIN)
+    }
+    .with_context(|| format!("reading {}", args.dir.display()))?;
     let stack = args.lights.apply(&stack)?;
     let mut options = CnnOptions::default();
     if let Some(t) = args.threads {
@@ -328,24 +347,24 @@ pub fn reconstruct(args: &Args) -> anyhow::Result<Report> {
         ),
     };
     let solve_s = started.elapsed().as_secs_f64();
-    let normals = &rec.normals;
+    let normals = &window.paste3(&rec.normals);
+    let mask = window.paste2(&stack.mask);
 
     let out = args.out.clone().unwrap_or_else(|| args.dir.clone());
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let (normal_npy, normal_png) = write_outputs(&out, normals, &stack.mask)?;
+    let (normal_npy, normal_png) = write_outputs(&out, normals, &mask)?;
     let mut depth_error = None;
     if let Some(depth) = &rec.depth {
+        let mesh = Mesh::from_depth(depth, &rec.normals, &stack.mask, &rec.camera);
+        let depth = &window.paste2(depth);
         npy::write_map(&out.join("depth.npy"), depth)?;
-        let mesh = Mesh::from_depth(depth, normals, &stack.mask, &rec.camera);
         let p = out.join("mesh.ply");
         std::fs::write(&p, mesh.to_ply()).with_context(|| format!("writing {}", p.display()))?;
         let gt = args.dir.join("depth_gt.npy");
         if gt.exists() && stack.rig.is_some() {
             let truth = npy::read_map(&gt)?;
             depth_error = Some(rig_diligent::metrics::DepthError::compare(
-                depth,
-                &truth,
-                &stack.mask,
+                depth, &truth, &mask,
             ));
         }
     }
@@ -369,10 +388,10 @@ pub fn reconstruct(args: &Args) -> anyhow::Result<Report> {
     std::fs::write(&p, serde_json::to_vec_pretty(&rec.report)?)
         .with_context(|| format!("writing {}", p.display()))?;
     if !same_folder(&out, &args.dir) {
-        png::write_mask(&out.join(names::MASK), &stack.mask)?;
+        png::write_mask(&out.join(names::MASK), &mask)?;
     }
     let error = read_ground_truth(&args.dir)?
-        .map(|gt| ErrorStats::compare(normals, &gt, &stack.mask))
+        .map(|gt| ErrorStats::compare(normals, &gt, &mask))
         .transpose()?;
     Ok(Report {
         solver: computed.solver,

@@ -7,7 +7,7 @@ use ndarray::Array3;
 use rig_diligent::npy;
 use rig_sim::lightset::LightSet;
 use rig_sim::render::{RenderOptions, Sensor};
-use rig_sim::render_cmd::{self, RenderJob};
+use rig_sim::render_cmd::{self, Camera, RenderJob};
 use rig_sim::scenes::SceneFile;
 use rig_solve::nearfield::Lighting;
 use rig_solve::{LightSelection, SolverKind};
@@ -17,6 +17,11 @@ use rigd::serve::solvers::SolverSet;
 
 /// Renders `scene` under `lights` into `dir`.
 pub(crate) fn render(dir: &Path, scene: &str, lights: &str, size: usize) {
+    render_through(dir, scene, lights, size, Default::default());
+}
+
+/// Renders `scene` under `lights` into `dir` through `camera`.
+fn render_through(dir: &Path, scene: &str, lights: &str, size: usize, camera: Camera) {
     let job = RenderJob {
         world: SceneFile::load(scene).unwrap().build().unwrap(),
         lights: LightSet::load(lights).unwrap(),
@@ -25,7 +30,7 @@ pub(crate) fn render(dir: &Path, scene: &str, lights: &str, size: usize) {
         exposure_s: 0.01,
         seed: 3,
         options: RenderOptions::default(),
-        camera: Default::default(),
+        camera,
     };
     render_cmd::write(dir, &job, &render_cmd::render(&job)).unwrap();
 }
@@ -162,4 +167,54 @@ fn reconstruct_inspect_writes_the_inspection_files_and_finds_the_plate_defects()
     assert!(defects.iter().all(|d| d["kind"] == "dent"), "{defects:?}");
     let curvature = npy::read_channels(&out.join("curvature.npy")).unwrap();
     assert_eq!(curvature.dim(), (128, 128, 2));
+}
+
+/// A small object in a large frame: `rigd reconstruct` keeps only the object's window of each
+/// frame, and its full-frame outputs equal the solvers' on the whole frame.
+#[test]
+fn a_small_object_in_a_large_frame_solves_in_its_window() {
+    let tmp = tempfile::tempdir().unwrap();
+    let set = SolverSet::load(SolverKind::Cnn, None).unwrap();
+    let size = 256;
+    let fov = SceneFile::load("lathe").unwrap().build().unwrap().fov_mm;
+    // A wide lens: the part covers a small part of the frame.
+    let camera = Camera::Pinhole {
+        focal_px: Camera::focal_for(size, fov, 120.0) / 4.0,
+    };
+    let dir = tmp.path().join("small");
+    render_through(&dir, "lathe", "rig16", size, camera);
+    let whole = rig_diligent::read_folder(&dir).unwrap();
+    let (part, window) =
+        rig_diligent::read_folder_window(&dir, rigd::cli::reconstruct::WINDOW_MARGIN).unwrap();
+    let (r, frame) = (window.region, size * size);
+    assert!(
+        r.height() * r.width() * 3 < frame,
+        "the window {r:?} is not small in the frame"
+    );
+    assert_eq!(part.len(), whole.len());
+    for kind in [SolverKind::Cnn, SolverKind::Ls] {
+        let out = tmp.path().join(format!("small-{kind}"));
+        let a = offline(&dir, &out, kind, None);
+        assert_eq!(a.dim(), (size, size, 3));
+        let b = set.reconstruct(&whole, Some(&kind.to_string())).unwrap();
+        let d = max_diff(&a, &b.normals);
+        assert!(
+            d < 1e-4,
+            "{kind}: the window and the whole frame differ by {d}"
+        );
+        let mask = rig_diligent::png::read_mask(&out.join("mask.png")).unwrap();
+        assert_eq!(mask, whole.mask);
+        let depth = npy::read_map(&out.join("depth.npy")).unwrap();
+        assert_eq!(depth.dim(), (size, size));
+        assert!(
+            depth
+                .indexed_iter()
+                .all(|(p, &z)| whole.mask[p] || z == 0.0)
+        );
+        assert!(
+            depth
+                .indexed_iter()
+                .any(|(p, &z)| whole.mask[p] && z != 0.0)
+        );
+    }
 }
