@@ -125,15 +125,16 @@ impl Winograd {
                 // Top-left input cell: window row oy - 1, column ox - 1.
                 let row = geo.row(oy) - 1;
                 let col = ox;
-                let d: [&[f32]; 16] = std::array::from_fn(|k| {
+                // Plain loops, not `array::from_fn`: its closures are not inlined into this
+                // target_feature function (3.6 % of a pass in `perf`).
+                let mut d: [&[f32]; 16] = [zero.as_slice(); 16];
+                for (k, d) in d.iter_mut().enumerate() {
                     let (yy, xx) = (row + k / 4, col + k % 4);
                     let cell = yy * geo.wp + xx;
                     if xx < geo.wp && cell < cells {
-                        &src[cell * c..(cell + 1) * c]
-                    } else {
-                        &zero
+                        *d = &src[cell * c..(cell + 1) * c];
                     }
-                });
+                }
                 let out = &mut s.v[t * 16 * c..(t + 1) * 16 * c];
                 input_tile(&d, out, c);
             }
@@ -147,8 +148,11 @@ impl Winograd {
                 let (oy, ox) = tiles[t0 + t];
                 let rows = (r1 - oy).min(2);
                 let cols = (geo.w - ox).min(2);
-                let mut it = s.m[t * 16 * co..(t + 1) * 16 * co].chunks_exact(co);
-                let m: [&[f32]; 16] = std::array::from_fn(|_| it.next().expect("16"));
+                let block = &s.m[t * 16 * co..(t + 1) * 16 * co];
+                let mut m: [&[f32]; 16] = [&[]; 16];
+                for (k, m) in m.iter_mut().enumerate() {
+                    *m = &block[k * co..(k + 1) * co];
+                }
                 // The tile's two output rows, two cells each.
                 let top = geo.cell(oy, ox) * co;
                 let (upper, lower) = dst[top..].split_at_mut(geo.wp * co);
