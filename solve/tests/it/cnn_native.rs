@@ -98,7 +98,6 @@ fn the_shipped_model_runs_natively_by_default() {
 fn random_stacks_with_holes_equal_tracts_pass() {
     let native = cnn(CnnExecutor::Native, None);
     let tract = cnn(CnnExecutor::Tract, None);
-    let (n, t) = (native.native().unwrap(), tract.network().unwrap());
     for (q, h, w, seed) in [
         (1, 9, 7, 1),
         (2, 12, 11, 2),
@@ -106,13 +105,8 @@ fn random_stacks_with_holes_equal_tracts_pass() {
         (16, 37, 29, 4),
     ] {
         let (images, lights, mask) = inputs(q, h, w, seed);
-        let got = n.run(images.clone(), lights.clone(), mask.clone()).unwrap();
-        let want = t.run(images, lights, mask.clone()).unwrap();
-        let d = max_diff4(&got, &want, &mask);
-        assert!(
-            d < 1e-4,
-            "q {q}, {h} x {w}: native differs from tract by {d}"
-        );
+        let what = format!("q {q}, {h} x {w}");
+        assert_passes_agree(&native, &tract, images, lights, mask, &what);
     }
 }
 
@@ -125,6 +119,19 @@ fn images_off_the_mask_are_not_background() {
     let (mut images, lights, mask) = inputs(q, h, w, 7);
     let mut s = 99;
     images.mapv_inplace(|v| if v == 0.0 { uniform(&mut s) } else { v });
+    assert_passes_agree(&native, &tract, images, lights, mask, "images off the mask");
+}
+
+/// The native executor's bare pass equals tract's within 1e-4 on the mask (and is zero off
+/// it).
+fn assert_passes_agree(
+    native: &Cnn,
+    tract: &Cnn,
+    images: Array5<f32>,
+    lights: ArrayD<f32>,
+    mask: Array4<f32>,
+    what: &str,
+) {
     let got = native
         .native()
         .unwrap()
@@ -135,7 +142,7 @@ fn images_off_the_mask_are_not_background() {
         .run(images, lights, mask.clone())
         .unwrap();
     let d = max_diff4(&got.unwrap(), &want, &mask);
-    assert!(d < 1e-4, "native differs from tract by {d}");
+    assert!(d < 1e-4, "{what}: native differs from tract by {d}");
 }
 
 /// A rig-sim render under rig16's near LEDs, solved with per-pixel directions (and with
@@ -202,17 +209,7 @@ fn a_v1_network_equals_tracts_pass() {
             let a = i[1] as f32 * 0.9;
             [0.5 * a.cos(), 0.5 * a.sin(), 0.75f32.sqrt()][i[2]]
         });
-        let got = native
-            .native()
-            .unwrap()
-            .run(images.clone(), lights.clone(), mask.clone());
-        let want = tract
-            .network()
-            .unwrap()
-            .run(images, lights, mask.clone())
-            .unwrap();
-        let d = max_diff4(&got.unwrap(), &want, &mask);
-        assert!(d < 1e-4, "q {q}: native differs from tract by {d}");
+        assert_passes_agree(&native, &tract, images, lights, mask, &format!("q {q}"));
     }
 }
 
