@@ -88,15 +88,22 @@ fn read_frames_parallel(
     })
 }
 
-/// Reads the frames, mask and dark frame of a folder (`filenames.txt` gives the order).
-pub fn read_frames(dir: &Path) -> Result<Frames> {
-    let names = lightfile::read_filenames(&dir.join(names::FILENAMES))?;
+/// The frame file names `filenames.txt` lists, in order; at least one.
+fn frame_names(dir: &Path) -> Result<Vec<String>> {
+    let path = dir.join(names::FILENAMES);
+    let names = lightfile::read_filenames(&path)?;
     if names.is_empty() {
         return Err(Error::Inconsistent(format!(
             "{} lists no frames",
-            dir.join(names::FILENAMES).display()
+            path.display()
         )));
     }
+    Ok(names)
+}
+
+/// Reads the frames, mask and dark frame of a folder (`filenames.txt` gives the order).
+pub fn read_frames(dir: &Path) -> Result<Frames> {
+    let names = frame_names(dir)?;
     let frames = read_frames_parallel(dir, &names, None)?;
     let mask_path = dir.join(names::MASK);
     let mask = if mask_path.exists() {
@@ -149,13 +156,7 @@ pub fn read_folder_window(dir: &Path, margin: usize) -> Result<(Stack, Window)> 
         region: mask_bbox(&full_mask).map_or(Rect::full(h, w), |b| b.grow(margin, h, w)),
         full: (h, w),
     };
-    let names = lightfile::read_filenames(&dir.join(names::FILENAMES))?;
-    if names.is_empty() {
-        return Err(Error::Inconsistent(format!(
-            "{} lists no frames",
-            dir.join(names::FILENAMES).display()
-        )));
-    }
+    let names = frame_names(dir)?;
     let frames = read_frames_parallel(dir, &names, Some(&window))?;
     let r = window.region;
     let mask = full_mask.slice(s![r.y0..r.y1, r.x0..r.x1]).to_owned();
