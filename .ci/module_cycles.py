@@ -4,18 +4,21 @@
 For every crate under the workspace (a folder with Cargo.toml and src/), each .rs file is a
 module (foo.rs and foo/mod.rs are `foo`; files of modules declared under `#[cfg(test)]` are
 left out). Every `crate::a::b` and `super::x` path in a
-module's non-test code (everything before its first `#[cfg(test)]`) is an edge to the
+module's non-test code, use-groups (`super::{a, b::c}`) spread out, (everything before its first `#[cfg(test)]`) is an edge to the
 longest module it names. An edge between two modules counts between their ancestors that
 are siblings (children of the deepest common module), so `render::relief -> render::shape`
 and `render::shape::x -> render::relief` make `relief` and `shape` a cycle; a child using
 its parent or a parent its child is not an edge. Prints each strongly connected group of
 siblings and exits 1 when there is one.
     python3 .ci/module_cycles.py [CRATE_DIR ...]
+    python3 .ci/module_cycles.py --self-test
 """
 import pathlib, re, sys
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 PATH = re.compile(r"\b(crate|super|self)((?:::[A-Za-z_][A-Za-z0-9_]*)+)")
+# A path's head and any segments: `super` alone counts only before a group (`super::{..}`).
+HEAD = re.compile(r"\b(crate|super|self)((?:::[A-Za-z_][A-Za-z0-9_]*)*)")
 
 
 TEST_MOD = re.compile(r"#\[cfg\(test\)\]\s*(?:pub(?:\([^)]*\))?\s+)?mod\s+([A-Za-z_][A-Za-z0-9_]*)\s*;")
@@ -43,13 +46,44 @@ def modules(src):
     }
 
 
+def expand(text):
+    """Every path in `text`, with use-groups spread out: `super::{a, b::{c, self}}` gives
+    `super::a`, `super::b::c` and `super::b`."""
+    out = []
+    for m in HEAD.finditer(text):
+        path = m.group(0)
+        rest = text[m.end() :]
+        if not rest.startswith("::{"):
+            if PATH.fullmatch(path):
+                out.append(path)
+            continue
+        depth, i = 0, 2
+        for i in range(2, len(rest)):
+            depth += {"{": 1, "}": -1}.get(rest[i], 0)
+            if depth == 0:
+                break
+        items, depth, start, inner = [], 0, 0, rest[3:i]
+        for j, ch in enumerate(inner + ","):
+            depth += {"{": 1, "}": -1}.get(ch, 0)
+            if ch == "," and depth == 0:
+                items.append(inner[start:j].strip())
+                start = j + 1
+        if PATH.fullmatch(path):
+            out.append(path)
+        for item in items:
+            if item and item not in ("self", "*"):
+                out.extend(expand(path + "::" + item))
+    return out
+
+
 def edges(mods):
     out = set()
     for mod, f in mods.items():
         text = f.read_text()
         text = text.split("#[cfg(test)]", 1)[0]
         text = re.sub(r"//[^\n]*", "", text)
-        for m in PATH.finditer(text):
+        for path in expand(text):
+            m = PATH.match(path)
             head, rest = m.group(1), m.group(2).split("::")[1:]
             if head == "crate":
                 base = ()
@@ -110,7 +144,30 @@ def cycles(nodes, es):
     return found
 
 
+def self_test():
+    """The checker on a made-up crate: a cycle through a use-group, and one without."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        src = pathlib.Path(d) / "src"
+        (src / "a").mkdir(parents=True)
+        (src / "lib.rs").write_text("mod a;")
+        (src / "a" / "mod.rs").write_text("mod x; mod y; mod z;")
+        (src / "a" / "x.rs").write_text("use super::{z, y::{self, Thing}};")
+        (src / "a" / "y.rs").write_text("fn f() { crate::a::x::g(); }")
+        (src / "a" / "z.rs").write_text("#[cfg(test)]\nmod t { use super::super::x; }")
+        mods = modules(src)
+        found = cycles(mods.keys(), edges(mods))
+        assert found == [[("a", "x"), ("a", "y")]], found
+        (src / "a" / "y.rs").write_text("use super::z::*;")
+        assert cycles(mods.keys(), edges(mods)) == []
+    print("self-test passed")
+
+
 def main():
+    if sys.argv[1:] == ["--self-test"]:
+        self_test()
+        return 0
     crates = [pathlib.Path(a) for a in sys.argv[1:]] or sorted(
         p.parent for p in ROOT.glob("*/Cargo.toml") if (p.parent / "src").is_dir()
     )

@@ -17,10 +17,18 @@
 //! - [`traits`]: [`Sequencer`] and [`Reconstructor`], the seams to the hardware and the
 //!   solvers, with [`Captured`], [`Reconstruction`], [`FrameSink`].
 //! - [`event`]: [`Event`], what the scheduler broadcasts.
-//! - [`scheduler`]: [`Scheduler`], its queue, cancellation and shutdown.
+//! - [`scheduler`]: [`Scheduler`], the public face: submit, cancel, delete, uploads,
+//!   shutdown.
+//! - [`options`]: [`SchedulerOptions`]. [`status`]: [`RigStatus`] and [`StorageStatus`].
+//! - `shared`: the state the scheduler's tasks share (queue, unfinished captures, stop), one
+//!   owner with methods.
 //! - [`ticket`]: [`Ticket`], a submitter's watch on one capture; submit and cancel errors.
 //! - `rig_loop`: the task that takes one capture at a time to the rig (timeout, cancel).
 //! - `pipeline`: the post-capture work (store, reconstruct, quality figures).
+//! - `blocking`: how a task ended, as a failure's text (error chains, panic messages).
+//!
+//! The arrows run one way: `scheduler` -> `rig_loop` -> `pipeline` -> `shared` ->
+//! `ticket`, `event`, `traits`; `blocking` is a leaf.
 //! - [`sequencer`]: [`sequencer::RigSequencer`], the [`Sequencer`] over an LED controller and
 //!   a camera (`crate::hw`), with its [`sequencer::Calibration`].
 //! - [`inspection`]: whether a capture is inspected, and what `meta.json` records of it.
@@ -28,21 +36,27 @@
 //!   feature, which the daemon's integration tests turn on; not in the shipped build).
 //! - [`retention`]: finished captures deleted by age or count (`[retention]`).
 
+mod blocking;
 pub mod event;
 #[cfg(any(test, feature = "test-support"))]
 pub mod fake;
 pub mod inspection;
+pub mod options;
 mod pipeline;
 pub mod retention;
 mod rig_loop;
 pub mod scheduler;
 pub mod sequencer;
+mod shared;
+pub mod status;
 pub mod ticket;
 pub mod traits;
 
 pub use event::Event;
 pub use inspection::InspectionConfig;
-pub use scheduler::{RigState, RigStatus, Scheduler, SchedulerOptions, StorageStatus};
+pub use options::SchedulerOptions;
+pub use scheduler::{Scheduler, UploadSlot};
+pub use status::{RigState, RigStatus, StorageStatus};
 pub use ticket::{CancelError, Progress, ReconstructError, SubmitError, Ticket};
 pub use traits::{
     BoxError, Captured, FrameInfo, FrameSink, Reconstruction, Reconstructor, Sequencer,

@@ -9,10 +9,10 @@ use tokio::sync::OwnedSemaphorePermit;
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 
+use super::blocking::{error_chain, panic_message};
 use super::inspection;
-use super::rig_loop::{error_chain, panic_message};
-use super::scheduler::Shared;
-use super::{BoxError, Captured};
+use super::shared::Shared;
+use super::traits::{BoxError, Captured};
 use crate::store::{
     CaptureMeta, CaptureState, Failure, FailureKind, GroundTruthError, Quality, Timestamp,
 };
@@ -85,7 +85,7 @@ pub(super) async fn store_stack(
         ground_truth_depth: captured.ground_truth_depth.map(Arc::new),
     };
     let t = Instant::now();
-    let store = sh.store.clone();
+    let store = sh.store().clone();
     let mut m = meta.clone();
     let (s, gt, gtd) = (
         stored.stack.clone(),
@@ -145,7 +145,7 @@ pub(super) async fn after_capture(
     }
 
     let worker = tokio::select! {
-        p = sh.workers.clone().acquire_owned() => p.expect("workers never close"),
+        p = sh.worker() => p,
         _ = cancel.cancelled() => {
             let f = sh.stop_failure("before reconstruction; the frames are kept");
             sh.fail(&mut meta, f).await;
@@ -157,10 +157,10 @@ pub(super) async fn after_capture(
         return;
     }
     let t = Instant::now();
-    let rec = sh.reconstructor.clone();
+    let rec = sh.reconstructor().clone();
     let s = stack.clone();
     let solver = meta.request.solver.clone();
-    let (inspection, asked) = (sh.options.inspection.clone(), meta.request.inspect);
+    let (inspection, asked) = (sh.options().inspection.clone(), meta.request.inspect);
     let result = tokio::task::spawn_blocking(move || {
         let r = rec.reconstruct(&s, solver.as_deref())?;
         // On the same worker: inspection is part of the reconstruction's cost.
@@ -236,7 +236,7 @@ pub(super) async fn after_capture(
         }
     }
 
-    let store = sh.store.clone();
+    let store = sh.store().clone();
     let mut m = meta.clone();
     let written = tokio::task::spawn_blocking(move || {
         let res = store.write_outputs(

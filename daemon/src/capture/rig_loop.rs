@@ -6,8 +6,10 @@ use std::sync::Arc;
 use tokio::sync::OwnedSemaphorePermit;
 use tokio::time::Instant;
 
-use super::scheduler::{Job, Shared};
-use super::{Captured, FrameSink, pipeline};
+use super::blocking::{error_chain, panic_message};
+use super::pipeline;
+use super::shared::{Job, Shared};
+use super::traits::{BoxError, Captured, FrameSink};
 use crate::store::{CaptureState, Failure, FailureKind, Timestamp};
 
 /// The scheduler's task: takes one job at a time to the rig.
@@ -16,41 +18,27 @@ pub(super) async fn run(sh: Arc<Shared>) {
         // Room for one more stack in memory first, so that waiting jobs stay in the queue
         // (cancellable, counted) until the rig can really start them.
         let slot = tokio::select! {
-            p = sh.slots.clone().acquire_owned() => p.expect("slots never close"),
-            _ = sh.stop.cancelled() => return,
+            p = sh.slot() => p,
+            _ = sh.stopped() => return,
         };
-        let job = loop {
-            if let Some(job) = {
-                let mut book = sh.book();
-                let job = book.queue.pop_front();
-                if let Some(j) = &job {
-                    book.capturing = Some(j.meta.id.clone());
-                }
-                job
-            } {
-                break job;
-            }
-            tokio::select! {
-                _ = sh.wake.notified() => {}
-                _ = sh.stop.cancelled() => return,
-            }
+        let Some(job) = sh.next_job().await else {
+            return;
         };
         capture_one(&sh, job, slot).await;
-        sh.book().capturing = None;
+        sh.capture_ended();
     }
 }
 
 enum End {
-    Finished(Box<Result<Result<Captured, super::BoxError>, tokio::task::JoinError>>),
+    Finished(Box<Result<Result<Captured, BoxError>, tokio::task::JoinError>>),
     TimedOut,
     Cancelled,
 }
 
 async fn capture_one(sh: &Arc<Shared>, job: Job, slot: OwnedSemaphorePermit) {
     let Job { mut meta, enqueued } = job;
-    let cancel = match sh.book().active.get(&meta.id) {
-        Some(a) => a.cancel.clone(),
-        None => return,
+    let Some(cancel) = sh.cancel_token(&meta.id) else {
+        return;
     };
     meta.timings.started = Some(Timestamp::now());
     meta.timings.queue_ms = Some(enqueued.elapsed().as_millis() as u64);
@@ -63,11 +51,11 @@ async fn capture_one(sh: &Arc<Shared>, job: Job, slot: OwnedSemaphorePermit) {
         return;
     }
     let started = Instant::now();
-    let sink = FrameSink::new(meta.id.clone(), sh.events.clone());
-    let sequencer = sh.sequencer.clone();
+    let sink = FrameSink::new(meta.id.clone(), sh.events().clone());
+    let sequencer = sh.sequencer().clone();
     let request = meta.request.clone();
     let mut handle = tokio::spawn(async move { sequencer.capture(&request, sink).await });
-    let timeout = sh.options.capture_timeout;
+    let timeout = sh.options().capture_timeout;
     let end = tokio::select! {
         biased;
         r = &mut handle => End::Finished(Box::new(r)),
@@ -81,7 +69,7 @@ async fn capture_one(sh: &Arc<Shared>, job: Job, slot: OwnedSemaphorePermit) {
     }
     let took = started.elapsed();
     meta.timings.capture_ms = Some(took.as_millis() as u64);
-    sh.book().last_capture = Some(took);
+    sh.capture_took(took);
     let finished = match end {
         End::Finished(r) => *r,
         End::TimedOut => {
@@ -137,28 +125,5 @@ async fn capture_one(sh: &Arc<Shared>, job: Job, slot: OwnedSemaphorePermit) {
         return;
     }
     let task = pipeline::after_capture(sh.clone(), meta, stored, cancel, slot);
-    sh.tasks.spawn(task);
-}
-
-/// An error and its causes, `outer: inner: ...`.
-pub(super) fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
-    let mut s = e.to_string();
-    let mut cur = e.source();
-    while let Some(c) = cur {
-        s.push_str(": ");
-        s.push_str(&c.to_string());
-        cur = c.source();
-    }
-    s
-}
-
-pub(super) fn panic_message(e: tokio::task::JoinError) -> String {
-    match e.try_into_panic() {
-        Ok(p) => p
-            .downcast_ref::<&str>()
-            .map(|s| s.to_string())
-            .or_else(|| p.downcast_ref::<String>().cloned())
-            .unwrap_or_else(|| "(no message)".into()),
-        Err(e) => e.to_string(),
-    }
+    sh.spawn(task);
 }
