@@ -14,8 +14,9 @@
 //! - [`serve`]: `rigd serve` wired together: store, backends, scheduler, HTTP and robot
 //!   servers, shutdown.
 //! - [`config`]: the TOML configuration, with flag and environment overrides.
-//! - [`prometheus`] and [`durations`]: leaves the others share (the metrics text format's
-//!   histograms and sources; durations as people write them).
+//! - [`prometheus`], [`durations`] and [`errors`]: leaves the others share (the metrics text
+//!   format's histograms and sources; durations as people write them; an error's causes on
+//!   one line).
 //! - [`infer`]: remote inference: the network on an Open Inference Protocol (KServe v2)
 //!   server, with its health and fallback.
 //!
@@ -27,6 +28,7 @@ pub mod capture;
 pub mod cli;
 pub mod config;
 pub mod durations;
+pub mod errors;
 pub mod http;
 pub mod hw;
 pub mod infer;

@@ -25,10 +25,10 @@
 //! - [`ticket`]: [`Ticket`], a submitter's watch on one capture; submit and cancel errors.
 //! - `rig_loop`: the task that takes one capture at a time to the rig (timeout, cancel).
 //! - `pipeline`: the post-capture work (store, reconstruct, quality figures).
-//! - `blocking`: how a task ended, as a failure's text (error chains, panic messages).
+//! - `panic`: a task's panic message, as a failure's text.
 //!
 //! The arrows run one way: `scheduler` -> `rig_loop` -> `pipeline` -> `shared` ->
-//! `ticket`, `event`, `traits`; `blocking` is a leaf.
+//! `ticket`, `event`, `traits`; `panic` is a leaf.
 //! - [`sequencer`]: [`sequencer::RigSequencer`], the [`Sequencer`] over an LED controller and
 //!   a camera (`crate::hw`), with its [`sequencer::Calibration`].
 //! - [`inspection`]: whether a capture is inspected, and what `meta.json` records of it.
@@ -36,12 +36,12 @@
 //!   feature, which the daemon's integration tests turn on; not in the shipped build).
 //! - [`retention`]: finished captures deleted by age or count (`[retention]`).
 
-mod blocking;
 pub mod event;
 #[cfg(any(test, feature = "test-support"))]
 pub mod fake;
 pub mod inspection;
 pub mod options;
+mod panic;
 mod pipeline;
 pub mod retention;
 mod rig_loop;

@@ -9,10 +9,11 @@ use tokio::sync::OwnedSemaphorePermit;
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 
-use super::blocking::{error_chain, panic_message};
 use super::inspection;
+use super::panic::panic_message;
 use super::shared::Shared;
 use super::traits::{BoxError, Captured};
+use crate::errors::chain as error_chain;
 use crate::store::{
     CaptureMeta, CaptureState, Failure, FailureKind, GroundTruthError, Quality, Timestamp,
 };

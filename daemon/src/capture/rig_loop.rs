@@ -6,10 +6,11 @@ use std::sync::Arc;
 use tokio::sync::OwnedSemaphorePermit;
 use tokio::time::Instant;
 
-use super::blocking::{error_chain, panic_message};
+use super::panic::panic_message;
 use super::pipeline;
 use super::shared::{Job, Shared};
 use super::traits::{BoxError, Captured, FrameSink};
+use crate::errors::chain as error_chain;
 use crate::store::{CaptureState, Failure, FailureKind, Timestamp};
 
 /// The scheduler's task: takes one job at a time to the rig.

@@ -7,14 +7,15 @@ use std::time::Duration;
 
 use tokio::sync::{broadcast, watch};
 
-use super::blocking::{error_chain, panic_message};
 use super::event::Event;
 use super::options::SchedulerOptions;
+use super::panic::panic_message;
 use super::rig_loop;
 use super::shared::{Cancelled, Reservation, Shared};
 use super::status::{RigStatus, StorageStatus};
 use super::ticket::{CancelError, Progress, ReconstructError, SubmitError, Ticket};
 use super::traits::{Reconstruction, Reconstructor, Sequencer};
+use crate::errors::chain as error_chain;
 use crate::store::{self, CaptureId, CaptureRequest, Failure, FailureKind, Store, Trigger};
 
 /// An upload's place among [`SchedulerOptions::upload_slots`], held until its response is

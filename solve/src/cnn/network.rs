@@ -183,7 +183,7 @@ impl Network {
         let (_, q, _, h, w) = images.dim();
         let want = self.lights_shape(q, h, w);
         if lights.shape() != want.as_slice() || mask.dim() != (1, 1, h, w) {
-            return Err(SolveError::Inference(format!(
+            return Err(SolveError::inference(format!(
                 "{}: lights {:?} and mask {:?} do not fit images {:?} ({}: lights {want:?})",
                 self.path.display(),
                 lights.shape(),
@@ -210,7 +210,7 @@ impl Network {
             .ok()
             .filter(|a: &Array4<f32>| a.dim() == (1, 3, h, w))
             .ok_or_else(|| {
-                SolveError::Inference(format!(
+                SolveError::inference(format!(
                     "{}: output is {:?}, expected [1, 3, {h}, {w}]",
                     self.path.display(),
                     normals.shape()

@@ -77,7 +77,7 @@ impl Native {
         threads: usize,
     ) -> Result<std::result::Result<Native, String>> {
         let contract = card.version().ok_or_else(|| {
-            SolveError::Inference(format!("unknown contract {:?}", card.contract))
+            SolveError::inference(format!("unknown contract {:?}", card.contract))
         })?;
         let proto = tract_onnx::onnx()
             .proto_model_for_read(&mut &onnx[..])
@@ -108,7 +108,7 @@ impl Native {
             .num_threads(threads)
             .thread_name(|i| format!("cnn-{i}"))
             .build()
-            .map_err(|e| SolveError::Inference(format!("starting {threads} threads: {e}")))?;
+            .map_err(|e| SolveError::inference(format!("starting {threads} threads: {e}")))?;
         Ok(Ok(Native {
             weights,
             frame_winograd,
@@ -146,7 +146,7 @@ impl Native {
             None
         };
         let (Some(lights), true) = (lights, b == 1 && c3 == 3 && mask.dim() == (1, 1, h, w)) else {
-            return Err(SolveError::Inference(format!(
+            return Err(SolveError::inference(format!(
                 "native: images {:?} and mask {:?} with lights of another shape than {want:?} \
                  do not fit {}",
                 images.shape(),

@@ -1,0 +1,50 @@
+//! An error and its causes as one line, for logs, `meta.json` failures and the command
+//! line. A leaf: the scheduler, the HTTP layer and `main` all use it.
+
+use std::error::Error;
+
+/// `outer: inner: ...`, each cause once. Many errors (ours, `rig_diligent`'s, tract's) put
+/// their source's text in their own message *and* return it from `source()`, so a cause
+/// whose text is already in the line is left out rather than repeated.
+pub fn chain(e: &(dyn Error + 'static)) -> String {
+    let mut s = e.to_string();
+    let mut cur = e.source();
+    while let Some(c) = cur {
+        let text = c.to_string();
+        if !s.contains(&text) {
+            s.push_str(": ");
+            s.push_str(&text);
+        }
+        cur = c.source();
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::chain;
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("reading {0}: {1}")]
+    struct Repeats(&'static str, #[source] std::io::Error);
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("solving")]
+    struct Wraps(#[source] Repeats);
+
+    #[test]
+    fn a_cause_is_named_once() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
+        let e = Wraps(Repeats("a.png", io));
+        assert_eq!(chain(&e), "solving: reading a.png: no such file");
+    }
+
+    #[test]
+    fn a_cause_not_in_the_message_is_appended() {
+        #[derive(Debug, thiserror::Error)]
+        #[error("outer")]
+        struct Outer(#[source] std::io::Error);
+        let e = Outer(std::io::Error::other("inner"));
+        assert_eq!(chain(&e), "outer: inner");
+    }
+}
