@@ -16,6 +16,7 @@
 //! [`Classical::solve_with_albedo`] adds the RGB albedo `|b_c|` from per-channel fits on the
 //! same observations.
 
+use crate::SolverKind;
 use ndarray::{Array2, Array3};
 use rayon::prelude::*;
 use rig_diligent::{NormalMap, RigModel, Stack};
@@ -232,10 +233,10 @@ fn fit_pixel(
 }
 
 impl Solver for Classical {
-    fn name(&self) -> &str {
+    fn kind(&self) -> SolverKind {
         match self.method {
-            Method::LeastSquares => "ls",
-            Method::Robust(_) => "robust",
+            Method::LeastSquares => SolverKind::Ls,
+            Method::Robust(_) => SolverKind::Robust,
         }
     }
 

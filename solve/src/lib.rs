@@ -60,8 +60,9 @@ pub use self::nearfield::{Lighting, Reconstruction};
 /// A photometric-stereo solver. Shared between threads (an HTTP layer holds
 /// `Arc<dyn Solver>`); `solve` takes `&self`.
 pub trait Solver: Send + Sync {
-    /// The solver's name as `--solver` spells it: `cnn`, `ls` or `robust`.
-    fn name(&self) -> &str;
+    /// Which solver it is; its [`Display`](fmt::Display) is the name `--solver`, requests
+    /// and `meta.json` use (`cnn`, `ls`, `robust`).
+    fn kind(&self) -> SolverKind;
 
     /// Unit normals of `stack` (H x W x 3, zero outside the mask). Frames may come in any
     /// order; lights must be unit vectors (as [`Stack::validate`] leaves them).
@@ -77,7 +78,7 @@ pub trait Solver: Send + Sync {
     }
 }
 
-/// The solvers `--solver` names.
+/// The solvers `--solver`, a capture request and `meta.json` name. Serialised as its name.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
 pub enum SolverKind {
     /// MT-PS-CNN (the default).
@@ -102,13 +103,37 @@ impl FromStr for SolverKind {
     }
 }
 
-impl fmt::Display for SolverKind {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
+impl SolverKind {
+    /// Every solver, in the order `rigd --help` lists them.
+    pub const ALL: [SolverKind; 3] = [SolverKind::Cnn, SolverKind::Ls, SolverKind::Robust];
+
+    /// Its name: `cnn`, `ls` or `robust`.
+    pub fn as_str(self) -> &'static str {
+        match self {
             SolverKind::Cnn => "cnn",
             SolverKind::Ls => "ls",
             SolverKind::Robust => "robust",
-        })
+        }
+    }
+}
+
+impl fmt::Display for SolverKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl serde::Serialize for SolverKind {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.serialize_str(self.as_str())
+    }
+}
+
+/// From its name, as [`FromStr`] reads it: an unknown name's error lists the known ones.
+impl<'de> serde::Deserialize<'de> for SolverKind {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let name = <std::borrow::Cow<'de, str>>::deserialize(d)?;
+        name.parse().map_err(serde::de::Error::custom)
     }
 }
 
@@ -204,17 +229,28 @@ mod tests {
     }
 
     #[test]
+    fn a_solver_kind_is_its_name_in_json() {
+        for k in SolverKind::ALL {
+            let json = serde_json::to_string(&k).unwrap();
+            assert_eq!(json, format!("\"{k}\""));
+            assert_eq!(serde_json::from_str::<SolverKind>(&json).unwrap(), k);
+        }
+        let e = serde_json::from_str::<SolverKind>("\"magic\"").unwrap_err();
+        assert!(e.to_string().contains("unknown solver \"magic\""), "{e}");
+    }
+
+    #[test]
     fn cnn_falls_back_to_least_squares_only_without_a_model() {
         let o = CnnOptions::default();
         assert_eq!(
-            build_with(SolverKind::Cnn, None, None, &o).unwrap().name(),
-            "ls"
+            build_with(SolverKind::Cnn, None, None, &o).unwrap().kind(),
+            SolverKind::Ls
         );
         assert_eq!(
             build_with(SolverKind::Robust, None, None, &o)
                 .unwrap()
-                .name(),
-            "robust"
+                .kind(),
+            SolverKind::Robust
         );
         // A broken embedded model is an error, not a fallback.
         let broken = Some((&b"not onnx"[..], &b"{}"[..]));
@@ -224,7 +260,7 @@ mod tests {
         assert!(build_with(SolverKind::Cnn, Some(missing), None, &o).is_err());
         if let Some(shipped) = cnn::EMBEDDED {
             let s = build_with(SolverKind::Cnn, None, Some(shipped), &o).unwrap();
-            assert_eq!(s.name(), "cnn");
+            assert_eq!(s.kind(), SolverKind::Cnn);
         }
     }
 }

@@ -10,6 +10,7 @@ use std::time::Duration;
 
 use ndarray::{Array2, Array3};
 use rig_diligent::{NormalMap, Stack};
+use rig_solve::SolverKind;
 use tokio::sync::Semaphore;
 
 use super::{BoxError, Captured, FrameInfo, FrameSink, Reconstruction, Reconstructor, Sequencer};
@@ -270,8 +271,8 @@ impl Gate {
 }
 
 /// Least squares on the grey level after dark subtraction: exact for the fake sphere up
-/// to 16-bit quantisation. Solvers `ls` (default) and `flat` (always +z, a wrong answer for
-/// tests of the quality figures).
+/// to 16-bit quantisation. Solvers `ls` (default) and `robust`, which here is always +z (a
+/// wrong answer for tests of the quality figures).
 #[derive(Debug, Default)]
 pub struct FakeReconstructor {
     gate: Option<Arc<Gate>>,
@@ -311,15 +312,17 @@ impl FakeReconstructor {
 }
 
 impl Reconstructor for FakeReconstructor {
-    fn solvers(&self) -> Vec<String> {
-        vec!["ls".into(), "flat".into()]
+    /// `ls` (a real least-squares fit) and `robust`, which here gives flat normals
+    /// (`+z` on the mask), so that tests can tell which one ran.
+    fn solvers(&self) -> Vec<SolverKind> {
+        vec![SolverKind::Ls, SolverKind::Robust]
     }
 
     /// Past the gate, a cancelled reconstruction stops, as a real solver does between rounds.
     fn reconstruct_cancellable(
         &self,
         stack: &Stack,
-        solver: Option<&str>,
+        solver: Option<SolverKind>,
         cancelled: &dyn Fn() -> bool,
     ) -> Result<Reconstruction, BoxError> {
         self.calls.fetch_add(1, Ordering::SeqCst);
@@ -336,7 +339,7 @@ impl Reconstructor for FakeReconstructor {
         let (h, w) = (stack.height(), stack.width());
         let mut normals = Array3::zeros((h, w, 3));
         let mut figures = BTreeMap::new();
-        if solver == Some("flat") {
+        if solver == Some(SolverKind::Robust) {
             for ((y, x), &m) in stack.mask.indexed_iter() {
                 if m {
                     normals[[y, x, 2]] = 1.0;
@@ -389,7 +392,7 @@ impl Reconstructor for FakeReconstructor {
         let mut versions = BTreeMap::new();
         versions.insert(
             "solver".to_owned(),
-            format!("fake-{}", solver.unwrap_or("ls")),
+            format!("fake-{}", solver.unwrap_or(SolverKind::Ls)),
         );
         Ok(Reconstruction {
             normals,

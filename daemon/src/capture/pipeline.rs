@@ -160,10 +160,10 @@ pub(super) async fn after_capture(
     let t = Instant::now();
     let rec = sh.reconstructor().clone();
     let s = stack.clone();
-    let solver = meta.request.solver.clone();
+    let solver = meta.request.solver;
     let (inspection, asked) = (sh.options().inspection.clone(), meta.request.inspect);
     let result = tokio::task::spawn_blocking(move || {
-        let r = rec.reconstruct(&s, solver.as_deref())?;
+        let r = rec.reconstruct(&s, solver)?;
         // On the same worker: inspection is part of the reconstruction's cost.
         let i = inspection::run(&s, &r, &inspection, asked);
         Ok::<_, BoxError>((r, i))

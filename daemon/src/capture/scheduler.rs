@@ -5,6 +5,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
+use rig_solve::SolverKind;
 use tokio::sync::{broadcast, watch};
 
 use super::event::Event;
@@ -94,18 +95,12 @@ impl Scheduler {
     pub async fn reconstruct(
         &self,
         mut stack: rig_diligent::Stack,
-        solver: Option<String>,
+        solver: Option<SolverKind>,
     ) -> Result<Reconstruction, ReconstructError> {
         let sh = &self.shared;
-        if let Some(s) = &solver {
-            let known = sh.reconstructor().solvers();
-            if !known.contains(s) {
-                return Err(ReconstructError::Invalid(format!(
-                    "unknown solver {s:?} (known: {})",
-                    known.join(", ")
-                )));
-            }
-        }
+        sh.reconstructor()
+            .check_solver(solver)
+            .map_err(ReconstructError::Invalid)?;
         stack
             .validate()
             .map_err(|e| ReconstructError::Invalid(e.to_string()))?;
@@ -123,7 +118,7 @@ impl Scheduler {
             if gone() {
                 return Err("cancelled before it started: nobody waits for it".into());
             }
-            rec.reconstruct_cancellable(&stack, solver.as_deref(), &gone)
+            rec.reconstruct_cancellable(&stack, solver, &gone)
         })
         .await
         .map_err(|e| {
@@ -165,15 +160,9 @@ impl Scheduler {
                 reserve: storage.reserve_bytes,
             });
         }
-        if let Some(s) = &request.solver {
-            let known = sh.reconstructor().solvers();
-            if !known.contains(s) {
-                return Err(SubmitError::Invalid(format!(
-                    "solver: unknown solver {s:?} (known: {})",
-                    known.join(", ")
-                )));
-            }
-        }
+        sh.reconstructor()
+            .check_solver(request.solver)
+            .map_err(SubmitError::Invalid)?;
         let reservation = sh.reserve()?;
         // In a task of its own, so that a caller that gives up (a dropped HTTP request)
         // cannot leave the reservation or a half-queued capture behind.

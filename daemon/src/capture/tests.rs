@@ -7,6 +7,7 @@ use std::collections::HashSet;
 use std::sync::Arc;
 use std::time::Duration;
 
+use rig_solve::SolverKind;
 use tokio::sync::broadcast;
 
 use super::fake::{FakeReconstructor, FakeSequencer};
@@ -178,7 +179,7 @@ async fn the_ground_truth_figure_tells_a_wrong_solver_from_a_right_one() {
         SchedulerOptions::default(),
     );
     let req = CaptureRequest {
-        solver: Some("flat".into()),
+        solver: Some(SolverKind::Robust),
         ..Default::default()
     };
     let mut t = r.sched.submit(req, Trigger::Http).await.unwrap();
@@ -436,10 +437,10 @@ async fn invalid_requests_are_refused_before_queueing() {
     let cases = [
         (
             CaptureRequest {
-                solver: Some("magic".into()),
+                solver: Some(SolverKind::Cnn),
                 ..Default::default()
             },
-            "unknown solver",
+            "cnn is not offered here (offered: ls, robust)",
         ),
         (
             CaptureRequest {
@@ -575,7 +576,7 @@ async fn uploads_are_reconstructed_on_the_worker_pool() {
     assert!(e.mean_deg < 0.1, "{e:?}");
     let err = r
         .sched
-        .reconstruct(stack.clone(), Some("magic".into()))
+        .reconstruct(stack.clone(), Some(SolverKind::Cnn))
         .await
         .unwrap_err();
     assert!(matches!(err, ReconstructError::Invalid(_)), "{err}");

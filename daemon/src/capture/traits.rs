@@ -7,6 +7,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use async_trait::async_trait;
 use rig_diligent::{NormalMap, Stack};
+use rig_solve::SolverKind;
 use tokio::sync::broadcast;
 
 use super::Event;
@@ -66,21 +67,41 @@ pub struct Captured {
 /// dropped); an upload's stops early when its client goes away
 /// ([`Reconstructor::reconstruct_cancellable`]).
 pub trait Reconstructor: Send + Sync + 'static {
-    /// Names of the solvers [`Reconstructor::reconstruct`] accepts; the first is the default.
+    /// The solvers [`Reconstructor::reconstruct`] accepts; the first is the default.
     /// Requests naming another are refused before they are queued.
-    fn solvers(&self) -> Vec<String>;
+    fn solvers(&self) -> Vec<SolverKind>;
+
+    /// Refuses a `solver` this reconstructor does not offer, naming the ones it does.
+    fn check_solver(&self, solver: Option<SolverKind>) -> Result<(), String> {
+        let offered = self.solvers();
+        match solver {
+            Some(s) if !offered.contains(&s) => Err(format!(
+                "solver: {s} is not offered here (offered: {})",
+                offered
+                    .iter()
+                    .map(|k| k.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )),
+            _ => Ok(()),
+        }
+    }
 
     /// Computes the normal map of `stack` (H x W x 3, unit vectors, zero off the mask) with
     /// `solver` (none: the default), giving up early (an error) once `cancelled` says so.
     fn reconstruct_cancellable(
         &self,
         stack: &Stack,
-        solver: Option<&str>,
+        solver: Option<SolverKind>,
         cancelled: &dyn Fn() -> bool,
     ) -> Result<Reconstruction, BoxError>;
 
     /// [`reconstruct_cancellable`](Self::reconstruct_cancellable), run to the end.
-    fn reconstruct(&self, stack: &Stack, solver: Option<&str>) -> Result<Reconstruction, BoxError> {
+    fn reconstruct(
+        &self,
+        stack: &Stack,
+        solver: Option<SolverKind>,
+    ) -> Result<Reconstruction, BoxError> {
         self.reconstruct_cancellable(stack, solver, &|| false)
     }
 }

@@ -185,7 +185,7 @@ impl Args {
 #[derive(Debug, Clone)]
 pub struct Report {
     /// The solver that ran (`cnn`, `ls`, `robust`; `ls` also when `cnn` fell back).
-    pub solver: String,
+    pub solver: SolverKind,
     /// Where the normals were computed (`local`, `remote: ...`, `local fallback: ...`).
     pub inference: String,
     /// Lights used.
@@ -361,7 +361,7 @@ pub fn reconstruct(args: &Args) -> anyhow::Result<Report> {
         Run::Local(s) => (
             nearfield::reconstruct_from(s.as_ref(), &stack, &near, start.as_ref(), &|| false)?,
             crate::infer::Computed {
-                solver: s.name().to_owned(),
+                solver: s.kind(),
                 inference: "local".into(),
             },
         ),

@@ -108,7 +108,17 @@ pub(super) async fn create(
         CaptureRequest::default()
     } else {
         serde_json::from_slice(&body).map_err(|e| {
-            AppError::bad_request("invalid_json", format!("the capture request: {e}"))
+            let message = format!("the capture request: {e}");
+            // A solver's name is a value, not the request's shape: `invalid_request`, as
+            // other values are, although serde checks it while it reads the JSON.
+            if e.is_data() && message.contains("unknown solver") {
+                AppError::Unprocessable {
+                    code: "invalid_request",
+                    message,
+                }
+            } else {
+                AppError::bad_request("invalid_json", message)
+            }
         })?
     };
     let ticket = st.scheduler().submit(request, Trigger::Http).await?;

@@ -2,6 +2,7 @@
 //! that its paths and methods are exactly the router's ([`super::routes::routes`]).
 
 use axum::Json;
+use rig_solve::SolverKind;
 use serde_json::{Map, Value, json};
 
 fn error_ref() -> Value {
@@ -44,6 +45,11 @@ fn errors(statuses: &[u16]) -> Map<String, Value> {
         m.insert(s.to_string(), r);
     }
     m
+}
+
+/// A solver's name, from [`SolverKind::ALL`]; `GET /v1/rig` says which this daemon offers.
+fn solver_schema() -> Value {
+    json!({ "type": "string", "enum": SolverKind::ALL.map(SolverKind::as_str) })
 }
 
 fn id_param() -> Value {
@@ -280,7 +286,7 @@ pub fn document() -> Value {
     upload["parameters"] = json!([
         { "name": "format", "in": "query", "schema": { "type": "string", "enum": ["npy", "png", "json"] },
           "description": "Else chosen by Accept; npy by default." },
-        { "name": "solver", "in": "query", "schema": { "type": "string" } },
+        { "name": "solver", "in": "query", "schema": solver_schema() },
         { "name": "inspect", "in": "query", "schema": { "type": "boolean" },
           "description": "format=json: compute the inspection outputs (default: the daemon's [inspection] enabled)." }
     ]);
@@ -294,7 +300,7 @@ pub fn document() -> Value {
             "filenames.txt": { "type": "string", "contentEncoding": "binary" },
             "mask.png": { "type": "string", "contentEncoding": "binary" },
             "dark.png": { "type": "string", "contentEncoding": "binary" },
-            "solver": { "type": "string" },
+            "solver": solver_schema(),
             "tag": { "type": "string" } } } } } });
     paths.insert(
         "/v1/reconstructions".into(),
@@ -368,7 +374,7 @@ pub fn document() -> Value {
                         "orientation": { "type": "array", "items": { "type": "number" }, "minItems": 4, "maxItems": 4,
                                          "description": "qx qy qz qw, unit length" } } },
                     "tag": { "type": "string", "pattern": "^[A-Za-z0-9._-]{1,64}$" },
-                    "solver": { "type": "string" },
+                    "solver": solver_schema(),
                     "reconstruct": { "type": "boolean", "default": true },
                     "inspect": { "type": "boolean",
                                  "description": "Albedo, gradient, curvature, relief and defects beside the normals; default: the daemon's [inspection] enabled." } } },

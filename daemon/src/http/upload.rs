@@ -40,6 +40,7 @@ use bytes::Bytes;
 use ndarray::Array2;
 use ndarray_npy::WriteNpyExt;
 use rig_diligent::{NormalMap, Stack, lightfile, png};
+use rig_solve::SolverKind;
 use serde::Deserialize;
 
 use super::captures::{CaptureView, capture_url};
@@ -82,7 +83,8 @@ fn reserved(name: &str) -> bool {
 pub(super) struct UploadParams {
     /// `npy`, `png` or `json`.
     format: Option<String>,
-    /// A solver name (the `solver` part wins).
+    /// A solver's name (the `solver` part wins); read as the part is, so that both refuse
+    /// an unknown name the same way.
     solver: Option<String>,
     /// With `format=json`: compute the inspection outputs (default: the daemon's
     /// `[inspection] enabled`).
@@ -359,20 +361,23 @@ pub(super) async fn reconstruct(
         ))
     })?;
     let mut parts = read_parts(mp).await?;
-    let solver = parts
-        .solver
-        .take()
-        .filter(|s| !s.is_empty())
-        .or(params.solver);
-    if let Some(s) = &solver {
-        let known = st.scheduler().reconstructor().solvers();
-        if !known.contains(s) {
-            return Err(AppError::Unprocessable {
-                code: "invalid_request",
-                message: format!("solver: unknown solver {s:?} (known: {})", known.join(", ")),
-            });
-        }
-    }
+    let invalid = |message: String| AppError::Unprocessable {
+        code: "invalid_request",
+        message,
+    };
+    let solver = match parts.solver.take().filter(|s| !s.is_empty()) {
+        Some(s) => Some(s),
+        None => params.solver.clone(),
+    };
+    let solver = solver
+        .map(|s| s.parse::<SolverKind>())
+        .transpose()
+        .map_err(|e| invalid(format!("solver: {e}")))?;
+    // Before the stack is decoded: a solver that is not offered costs nothing.
+    st.scheduler()
+        .reconstructor()
+        .check_solver(solver)
+        .map_err(invalid)?;
     let tag = parts.tag.take().filter(|t| !t.is_empty());
     if let Some(t) = &tag {
         validate_tag(t).map_err(|m| AppError::bad_request("malformed_upload", m))?;
@@ -382,7 +387,7 @@ pub(super) async fn reconstruct(
     let kept = (format == Format::Json).then(|| stack.clone());
     let mask = stack.mask.clone();
     let t = Instant::now();
-    let r = st.scheduler().reconstruct(stack, solver.clone()).await?;
+    let r = st.scheduler().reconstruct(stack, solver).await?;
     let took = t.elapsed();
     st.metrics()
         .reconstruction_took("upload", took.as_secs_f64());
@@ -419,7 +424,7 @@ async fn keep(
     st: AppState,
     stack: Stack,
     r: Reconstruction,
-    solver: Option<String>,
+    solver: Option<SolverKind>,
     tag: Option<String>,
     inspect: Option<bool>,
     reconstruct_ms: u64,

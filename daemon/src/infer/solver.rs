@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use rig_diligent::Stack;
 use rig_solve::nearfield::{self, Reconstruction};
-use rig_solve::{Classical, Cnn, CnnOptions, SolveError, Solver};
+use rig_solve::{Classical, Cnn, CnnOptions, SolveError, Solver, SolverKind};
 
 use super::{Fallback, RemoteNetwork, RemoteOptions};
 
@@ -15,7 +15,7 @@ use super::{Fallback, RemoteNetwork, RemoteOptions};
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Computed {
     /// The solver that produced them: `cnn`, or the classical fallback (`ls`, `robust`).
-    pub solver: String,
+    pub solver: SolverKind,
     /// `remote: kserve-v2 URL MODEL/VERSION`, `local: native, N threads`, or the fallback
     /// with the server's error (`local fallback: ...`).
     pub inference: String,
@@ -104,7 +104,7 @@ impl RemoteCnn {
                     return Ok((
                         r,
                         Computed {
-                            solver: "cnn".into(),
+                            solver: SolverKind::Cnn,
                             inference: format!("remote: {}", self.cnn.runs_on()),
                         },
                     ));
@@ -121,7 +121,7 @@ impl RemoteCnn {
         Ok((
             r,
             Computed {
-                solver: solver.name().to_owned(),
+                solver: solver.kind(),
                 inference: format!("{} fallback: {remote}", self.fallback),
             },
         ))
@@ -129,8 +129,8 @@ impl RemoteCnn {
 }
 
 impl Solver for RemoteCnn {
-    fn name(&self) -> &str {
-        "cnn"
+    fn kind(&self) -> SolverKind {
+        SolverKind::Cnn
     }
 
     /// The remote pass alone, no fallback: [`RemoteCnn::reconstruct`] is the daemon's path.

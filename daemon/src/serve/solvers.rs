@@ -154,7 +154,7 @@ impl SolverSet {
     /// The model, as `/v1/rig` shows it.
     pub fn component(&self) -> Component {
         let mut c = Component {
-            driver: self.solvers[0].name().to_owned(),
+            driver: self.solvers[0].kind().to_string(),
             description: String::new(),
             up: true,
             details: Default::default(),
@@ -199,7 +199,7 @@ impl SolverSet {
                 .insert("remote_fallback".into(), r.fallback().to_string());
             // Captures cannot be reconstructed as configured while the server is down and
             // nothing may stand in for it.
-            if self.solvers[0].name() == "cnn" && r.fallback() == Fallback::None {
+            if self.solvers[0].kind() == SolverKind::Cnn && r.fallback() == Fallback::None {
                 c.up = h.up != Some(false);
             }
         }
@@ -207,7 +207,7 @@ impl SolverSet {
             "solvers".into(),
             self.solvers
                 .iter()
-                .map(|s| s.name())
+                .map(|s| s.kind().as_str())
                 .collect::<Vec<_>>()
                 .join(","),
         );
@@ -216,31 +216,31 @@ impl SolverSet {
 }
 
 impl Reconstructor for SolverSet {
-    fn solvers(&self) -> Vec<String> {
-        self.solvers.iter().map(|s| s.name().to_owned()).collect()
+    fn solvers(&self) -> Vec<SolverKind> {
+        self.solvers.iter().map(|s| s.kind()).collect()
     }
 
     fn reconstruct_cancellable(
         &self,
         stack: &Stack,
-        solver: Option<&str>,
+        solver: Option<SolverKind>,
         cancelled: &dyn Fn() -> bool,
     ) -> Result<Reconstruction, BoxError> {
         let s = match solver {
             None => &self.solvers[0],
-            Some(name) => self
+            Some(kind) => self
                 .solvers
                 .iter()
-                .find(|s| s.name() == name)
-                .ok_or_else(|| format!("unknown solver {name:?}"))?,
+                .find(|s| s.kind() == kind)
+                .ok_or_else(|| self.check_solver(solver).unwrap_err())?,
         };
         let started = Instant::now();
         let options = nearfield::Options::default();
         let (rec, computed) = match &self.remote {
-            Some(r) if s.name() == "cnn" => r.reconstruct(stack, &options, cancelled)?,
+            Some(r) if s.kind() == SolverKind::Cnn => r.reconstruct(stack, &options, cancelled)?,
             _ => {
                 let inference = match &self.model {
-                    Some(m) if s.name() == "cnn" => format!("local: {}", m.runs_on),
+                    Some(m) if s.kind() == SolverKind::Cnn => format!("local: {}", m.runs_on),
                     _ => "local".to_owned(),
                 };
                 let rec =
@@ -248,7 +248,7 @@ impl Reconstructor for SolverSet {
                 (
                     rec,
                     Computed {
-                        solver: s.name().to_owned(),
+                        solver: s.kind(),
                         inference,
                     },
                 )
@@ -262,9 +262,9 @@ impl Reconstructor for SolverSet {
             .as_ref()
             .map(|d| Mesh::from_depth(d, &rec.normals, &stack.mask, &rec.camera).to_ply());
         let mut versions = BTreeMap::new();
-        versions.insert("solver".into(), computed.solver.clone());
+        versions.insert("solver".into(), computed.solver.to_string());
         versions.insert("inference".into(), computed.inference);
-        if computed.solver == "cnn"
+        if computed.solver == SolverKind::Cnn
             && let Some(m) = &self.model
         {
             versions.insert("model".into(), format!("{} sha256:{}", m.source, m.sha256));
@@ -326,16 +326,19 @@ mod tests {
     fn the_default_comes_first_and_every_solver_can_be_named() {
         let set = SolverSet::load(SolverKind::Robust, None).unwrap();
         let names = set.solvers();
-        assert_eq!(names[0], "robust");
-        assert!(names.contains(&"ls".to_owned()));
+        assert_eq!(names[0], SolverKind::Robust);
+        assert!(names.contains(&SolverKind::Ls));
         let stack = sphere_stack();
-        let r = set.reconstruct(&stack, Some("ls")).unwrap();
+        let r = set.reconstruct(&stack, Some(SolverKind::Ls)).unwrap();
         assert_eq!(r.versions["solver"], "ls");
         assert_eq!(r.normals.dim(), (24, 24, 3));
         // Least squares on a Lambertian sphere is exact up to float rounding.
         let n = r.normals.slice(ndarray::s![12, 12, ..]).to_vec();
         assert!(n[2] > 0.99, "{n:?}");
-        assert!(set.reconstruct(&stack, Some("magic")).is_err());
+        if !names.contains(&SolverKind::Cnn) {
+            let e = set.reconstruct(&stack, Some(SolverKind::Cnn)).unwrap_err();
+            assert!(e.to_string().contains("cnn is not offered"), "{e}");
+        }
         let r = set.reconstruct(&stack, None).unwrap();
         assert_eq!(r.versions["solver"], "robust");
     }
@@ -344,13 +347,13 @@ mod tests {
     fn the_cnn_is_the_default_when_a_model_is_built_in() {
         let set = SolverSet::load(SolverKind::Cnn, None).unwrap();
         if rig_solve::cnn::EMBEDDED.is_some() {
-            assert_eq!(set.solvers()[0], "cnn");
+            assert_eq!(set.solvers()[0], SolverKind::Cnn);
             let c = set.component();
             assert!(c.details["onnx_sha256"].len() == 64, "{c:?}");
             let r = set.reconstruct(&sphere_stack(), None).unwrap();
             assert!(r.versions["model"].contains("sha256:"));
         } else {
-            assert_eq!(set.solvers()[0], "ls");
+            assert_eq!(set.solvers()[0], SolverKind::Ls);
             assert!(!set.warnings().is_empty());
         }
     }

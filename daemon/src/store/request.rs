@@ -1,6 +1,7 @@
 //! What a client asks for: [`CaptureRequest`] with its [`Pose`], and what started it,
 //! [`Trigger`].
 
+use rig_solve::SolverKind;
 use serde::{Deserialize, Serialize};
 
 pub use rig_robot_proto::{MAX_TAG_LEN, Pose, validate_tag};
@@ -21,9 +22,9 @@ pub struct CaptureRequest {
     /// A label to find the capture by (1-64 of `A-Z a-z 0-9 . _ -`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tag: Option<String>,
-    /// Solver name; none means the daemon's default.
+    /// The solver (`cnn`, `ls`, `robust`); none means the daemon's default.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub solver: Option<String>,
+    pub solver: Option<SolverKind>,
     /// Whether to compute the normal map (default true); false stores the frames only.
     #[serde(default = "yes")]
     pub reconstruct: bool,
@@ -75,15 +76,6 @@ impl CaptureRequest {
         }
         if let Some(t) = &self.tag {
             validate_tag(t)?;
-        }
-        if let Some(s) = &self.solver
-            && (s.is_empty()
-                || s.len() > 32
-                || !s
-                    .bytes()
-                    .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-'))
-        {
-            return Err("solver: 1-32 of a-z, 0-9 and '-'".into());
         }
         Ok(())
     }

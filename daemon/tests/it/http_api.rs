@@ -735,7 +735,7 @@ async fn a_request_that_takes_too_long_is_answered_408() {
 async fn rig_health_and_readiness() {
     let api = Api::new().await;
     let v = api.get("/v1/rig").await.json();
-    assert_eq!(v["solvers"], serde_json::json!(["ls", "flat"]));
+    assert_eq!(v["solvers"], serde_json::json!(["ls", "robust"]));
     assert_eq!(v["default_solver"], "ls");
     assert_eq!(v["queue"]["state"], "idle");
     assert_eq!(v["versions"]["rigd"], env!("CARGO_PKG_VERSION"));

@@ -53,17 +53,17 @@ async fn an_uploaded_stack_comes_back_as_a_normal_map() {
     let n = npy(&r.body);
     let e = ErrorStats::compare(&n, &u.ground_truth, &u.mask).unwrap();
     assert!(e.mean_deg < 0.5, "{e:?}");
-    // The flat solver is wrong on a sphere: the choice of solver is honoured.
+    // The fake's `robust` (flat normals) is wrong on a sphere: the choice of solver is honoured.
     let r = upload(
         &api,
-        &u.clone_with_text("solver", "flat"),
+        &u.clone_with_text("solver", "robust"),
         "",
         Some("application/x-npy"),
     )
     .await;
     let flat = ErrorStats::compare(&npy(&r.body), &u.ground_truth, &u.mask).unwrap();
     assert!(flat.mean_deg > 10.0, "{flat:?}");
-    let r = upload(&api, &u, "?solver=flat", None).await;
+    let r = upload(&api, &u, "?solver=robust", None).await;
     let q = ErrorStats::compare(&npy(&r.body), &u.ground_truth, &u.mask).unwrap();
     assert_eq!(q.mean_deg, flat.mean_deg);
     // A PNG view by Accept or by query.

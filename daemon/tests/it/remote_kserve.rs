@@ -188,7 +188,7 @@ fn remote_and_local_normals_agree_on_the_ball_and_a_rendered_stack() {
         )
         .unwrap();
         let (got, computed) = remote.reconstruct(&stack, &near, &|| false).unwrap();
-        assert_eq!(computed.solver, "cnn");
+        assert_eq!(computed.solver, SolverKind::Cnn);
         assert!(
             computed
                 .inference
@@ -243,7 +243,7 @@ fn a_slow_server_past_the_timeout_fails_or_falls_back_as_configured() {
     let (rec, computed) = slow(Fallback::Ls)
         .reconstruct(&stack, &near, &|| false)
         .unwrap();
-    assert_eq!(computed.solver, "ls");
+    assert_eq!(computed.solver, SolverKind::Ls);
     assert!(
         computed.inference.starts_with("ls fallback: "),
         "{computed:?}"
@@ -279,7 +279,7 @@ fn a_server_killed_mid_request_falls_back_to_the_local_network() {
         job.join().unwrap()
     });
     let (rec, computed) = result.unwrap();
-    assert_eq!(computed.solver, "cnn");
+    assert_eq!(computed.solver, SolverKind::Cnn);
     assert!(
         computed.inference.starts_with("local fallback: "),
         "{computed:?}"

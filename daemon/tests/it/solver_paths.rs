@@ -99,7 +99,7 @@ fn offline_and_daemon_give_the_same_normals() {
         for kind in [SolverKind::Cnn, SolverKind::Robust] {
             let out = tmp.path().join(format!("{scene}-{lights}-{kind}"));
             let a = offline(&dir, &out, kind, None);
-            let b = set.reconstruct(&stack, Some(&kind.to_string())).unwrap();
+            let b = set.reconstruct(&stack, Some(kind)).unwrap();
             let d = max_diff(&a, &b.normals);
             assert!(
                 d < 1e-6,
@@ -197,7 +197,7 @@ fn a_small_object_in_a_large_frame_solves_in_its_window() {
         let out = tmp.path().join(format!("small-{kind}"));
         let a = offline(&dir, &out, kind, None);
         assert_eq!(a.dim(), (size, size, 3));
-        let b = set.reconstruct(&whole, Some(&kind.to_string())).unwrap();
+        let b = set.reconstruct(&whole, Some(kind)).unwrap();
         let d = max_diff(&a, &b.normals);
         assert!(
             d < 1e-4,

@@ -522,8 +522,8 @@ enum PassLights {
 }
 
 impl Solver for Cnn {
-    fn name(&self) -> &str {
-        "cnn"
+    fn kind(&self) -> crate::SolverKind {
+        crate::SolverKind::Cnn
     }
 
     fn solve(&self, stack: &Stack) -> Result<NormalMap> {

@@ -9,7 +9,7 @@ fn mean_error(solver: &dyn Solver, lights: &LightSelection) -> Option<f64> {
     let (stack, gt) = ball()?;
     let n = solve::reconstruct(solver, stack, lights).unwrap();
     let e = ErrorStats::compare(&n, gt, &stack.mask).unwrap();
-    eprintln!("{} with {lights} lights: {e:?}", solver.name());
+    eprintln!("{} with {lights} lights: {e:?}", solver.kind());
     Some(e.mean_deg)
 }
 

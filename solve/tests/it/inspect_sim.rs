@@ -73,7 +73,7 @@ pub fn detect_with(
     let ins = inspect::inspect_reconstruction(stack, &rec, options).unwrap();
     if let Ok(dir) = std::env::var("RIG_INSPECT_DUMP") {
         // Look at the maps: RIG_INSPECT_DUMP=/tmp/x cargo test ... inspect_sim
-        let dir = std::path::Path::new(&dir).join(format!("{}-{lighting}", solver.name()));
+        let dir = std::path::Path::new(&dir).join(format!("{}-{lighting}", solver.kind()));
         std::fs::create_dir_all(&dir).unwrap();
         ins.write_to(&dir, &stack.mask).unwrap();
         rig_diligent::png::write_normal_png(&dir.join("normal.png"), &rec.normals, &stack.mask)
@@ -453,7 +453,7 @@ fn albedo_and_curvature_of_a_matte_sphere_match_the_truth() {
             / central.len() as f64;
         eprintln!(
             "{}: albedo {mean:.4} +- {:.2} %, mean curvature x R {:.3}, {} defects",
-            solver.name(),
+            solver.kind(),
             100.0 * sd / mean,
             h * 25.0,
             ins.defects.defects.len()
@@ -461,12 +461,12 @@ fn albedo_and_curvature_of_a_matte_sphere_match_the_truth() {
         assert!(
             sd / mean < spread,
             "{}: albedo varies {sd} of {mean}",
-            solver.name()
+            solver.kind()
         );
         assert!(
             (h * 25.0 - 1.0).abs() < curvature,
             "{}: H R = {}",
-            solver.name(),
+            solver.kind(),
             h * 25.0
         );
         assert!(

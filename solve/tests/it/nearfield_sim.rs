@@ -61,7 +61,7 @@ fn compare_on(out: &RenderOutput, scene: &str, solver: &dyn Solver) -> (f64, f64
     eprintln!(
         "{scene} {}: distant {ef:.2} deg, near {en:.2} deg in {} rounds {:?}, depth rms {rms:.3} mm \
          of {extent:.2} mm",
-        solver.name(),
+        solver.kind(),
         near.report.rounds.len(),
         near.report
             .rounds
