@@ -41,17 +41,19 @@
 //!
 //! # Layout
 //! - this file: [`Config`], [`ServeArgs`], loading and precedence.
+//! - `layer`: one source's values (`Layer`, whose fields are the keys every other list is
+//!   derived from or checked against), checked and laid over the defaults.
 //! - [`values`]: [`CameraSpec`], [`LightsSpec`], [`MaskSpec`], [`ByteSize`], [`RobotListen`],
 //!   [`RobotConfig`].
 
+mod layer;
 pub mod values;
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use serde::Deserialize;
-
+use layer::{Layer, TokenSource, check_token, env_name, flag_name};
 pub use values::{ByteSize, CameraSpec, LightsSpec, MaskSpec, RobotConfig, RobotListen};
 
 use crate::capture::InspectionConfig;
@@ -214,318 +216,6 @@ pub struct ServeArgs {
     pub scene: Option<String>,
 }
 
-/// One source's values: everything optional.
-#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct Layer {
-    listen: Option<SocketAddr>,
-    data: Option<PathBuf>,
-    #[serde(default, deserialize_with = "values::from_str")]
-    robot_listen: Option<RobotListen>,
-    #[serde(default, deserialize_with = "values::from_str")]
-    camera: Option<CameraSpec>,
-    #[serde(default, deserialize_with = "values::from_str")]
-    lights: Option<LightsSpec>,
-    token: Option<String>,
-    token_file: Option<PathBuf>,
-    allow_unauthenticated: Option<bool>,
-    queue_size: Option<usize>,
-    #[serde(default, deserialize_with = "crate::durations::duration")]
-    capture_timeout: Option<Duration>,
-    #[serde(default, deserialize_with = "values::byte_size")]
-    max_request_bytes: Option<ByteSize>,
-    #[serde(default, deserialize_with = "values::byte_size")]
-    max_upload_bytes: Option<ByteSize>,
-    #[serde(default, deserialize_with = "values::byte_size")]
-    min_free_bytes: Option<ByteSize>,
-    workers: Option<usize>,
-    model: Option<PathBuf>,
-    #[serde(default, deserialize_with = "values::from_str_any")]
-    solver: Option<SolverKind>,
-    calibration: Option<PathBuf>,
-    #[serde(default, deserialize_with = "values::from_str")]
-    mask: Option<MaskSpec>,
-    /// File only: a table.
-    gpio: Option<GpioConfig>,
-    scene: Option<String>,
-    /// File only: a table.
-    inspection: Option<InspectionConfig>,
-    /// File only: a table.
-    sim_camera: Option<SimCameraSettings>,
-    /// File only: a table.
-    robot: Option<RobotConfig>,
-    /// File only: a table.
-    retention: Option<RetentionPolicy>,
-    /// File only: a table.
-    remote: Option<RemoteConfig>,
-}
-
-/// Each key's environment variable and flag (none: no flag).
-const NAMES: [(&str, &str, Option<&str>); 19] = [
-    ("listen", "RIGD_LISTEN", Some("--listen")),
-    ("data", "RIGD_DATA", Some("--data")),
-    ("robot_listen", "RIGD_ROBOT_LISTEN", Some("--robot-listen")),
-    ("camera", "RIGD_CAMERA", Some("--camera")),
-    ("lights", "RIGD_LIGHTS", Some("--lights")),
-    ("token", "RIGD_TOKEN", None),
-    ("token_file", "RIGD_TOKEN_FILE", Some("--token-file")),
-    (
-        "allow_unauthenticated",
-        "RIGD_ALLOW_UNAUTHENTICATED",
-        Some("--allow-unauthenticated"),
-    ),
-    ("queue_size", "RIGD_QUEUE_SIZE", Some("--queue-size")),
-    (
-        "capture_timeout",
-        "RIGD_CAPTURE_TIMEOUT",
-        Some("--capture-timeout"),
-    ),
-    (
-        "max_request_bytes",
-        "RIGD_MAX_REQUEST_BYTES",
-        Some("--max-request-bytes"),
-    ),
-    (
-        "max_upload_bytes",
-        "RIGD_MAX_UPLOAD_BYTES",
-        Some("--max-upload-bytes"),
-    ),
-    (
-        "min_free_bytes",
-        "RIGD_MIN_FREE_BYTES",
-        Some("--min-free-bytes"),
-    ),
-    ("workers", "RIGD_WORKERS", Some("--workers")),
-    ("model", "RIGD_MODEL", Some("--model")),
-    ("solver", "RIGD_SOLVER", Some("--solver")),
-    ("calibration", "RIGD_CALIBRATION", Some("--calibration")),
-    ("mask", "RIGD_MASK", Some("--mask")),
-    ("scene", "RIGD_SCENE", Some("--scene")),
-];
-
-fn env_name(key: &str) -> &'static str {
-    NAMES
-        .iter()
-        .find(|n| n.0 == key)
-        .map(|n| n.1)
-        .unwrap_or("RIGD_?")
-}
-
-fn flag_name(key: &str) -> &'static str {
-    NAMES
-        .iter()
-        .find(|n| n.0 == key)
-        .and_then(|n| n.2)
-        .unwrap_or("--?")
-}
-
-impl Layer {
-    fn from_env(env: &dyn Fn(&str) -> Option<String>) -> Result<Layer, ConfigError> {
-        fn get<T>(
-            env: &dyn Fn(&str) -> Option<String>,
-            key: &str,
-            parse: impl Fn(&str) -> Result<T, String>,
-        ) -> Result<Option<T>, ConfigError> {
-            let var = env_name(key);
-            match env(var) {
-                None => Ok(None),
-                Some(v) if v.is_empty() => Ok(None),
-                Some(v) => parse(&v).map(Some).map_err(|message| ConfigError::Invalid {
-                    origin: var.to_owned(),
-                    message,
-                }),
-            }
-        }
-        fn plain<T: std::str::FromStr>(s: &str) -> Result<T, String>
-        where
-            T::Err: std::fmt::Display,
-        {
-            s.parse::<T>().map_err(|e| format!("{s:?}: {e}"))
-        }
-        Ok(Layer {
-            listen: get(env, "listen", plain::<SocketAddr>)?,
-            data: get(env, "data", |s| Ok(PathBuf::from(s)))?,
-            robot_listen: get(env, "robot_listen", str::parse)?,
-            camera: get(env, "camera", str::parse)?,
-            lights: get(env, "lights", str::parse)?,
-            token: get(env, "token", |s| Ok(s.to_owned()))?,
-            token_file: get(env, "token_file", |s| Ok(PathBuf::from(s)))?,
-            allow_unauthenticated: get(env, "allow_unauthenticated", plain::<bool>)?,
-            queue_size: get(env, "queue_size", plain::<usize>)?,
-            capture_timeout: get(env, "capture_timeout", crate::durations::parse_duration)?,
-            max_request_bytes: get(env, "max_request_bytes", str::parse)?,
-            max_upload_bytes: get(env, "max_upload_bytes", str::parse)?,
-            min_free_bytes: get(env, "min_free_bytes", str::parse)?,
-            workers: get(env, "workers", plain::<usize>)?,
-            model: get(env, "model", |s| Ok(PathBuf::from(s)))?,
-            solver: get(env, "solver", |s| s.parse().map_err(|e| format!("{e}")))?,
-            calibration: get(env, "calibration", |s| Ok(PathBuf::from(s)))?,
-            mask: get(env, "mask", str::parse)?,
-            gpio: None,
-            inspection: None,
-            sim_camera: None,
-            robot: None,
-            retention: None,
-            remote: None,
-            scene: get(env, "scene", |s| Ok(s.to_owned()))?,
-        })
-    }
-
-    fn from_args(a: &ServeArgs) -> Layer {
-        Layer {
-            listen: a.listen,
-            data: a.data.clone(),
-            robot_listen: a.robot_listen,
-            camera: a.camera.clone(),
-            lights: a.lights.clone(),
-            token: None,
-            token_file: a.token_file.clone(),
-            allow_unauthenticated: a.allow_unauthenticated.then_some(true),
-            queue_size: a.queue_size,
-            capture_timeout: a.capture_timeout,
-            max_request_bytes: a.max_request_bytes,
-            max_upload_bytes: a.max_upload_bytes,
-            min_free_bytes: a.min_free_bytes,
-            workers: a.workers,
-            model: a.model.clone(),
-            solver: a.solver,
-            calibration: a.calibration.clone(),
-            mask: a.mask.clone(),
-            gpio: None,
-            inspection: None,
-            sim_camera: None,
-            robot: None,
-            retention: None,
-            remote: None,
-            scene: a.scene.clone(),
-        }
-    }
-
-    /// Checks ranges; `origin` names a key as this source calls it.
-    fn check(&self, origin: &dyn Fn(&str) -> String) -> Result<(), ConfigError> {
-        let bad = |key: &str, message: String| {
-            Err(ConfigError::Invalid {
-                origin: origin(key),
-                message,
-            })
-        };
-        if let Some(n) = self.queue_size
-            && !(1..=1024).contains(&n)
-        {
-            return bad("queue_size", format!("{n} is outside 1..=1024"));
-        }
-        if let Some(n) = self.workers
-            && !(1..=64).contains(&n)
-        {
-            return bad("workers", format!("{n} is outside 1..=64"));
-        }
-        if let Some(d) = self.capture_timeout
-            && (d < Duration::from_millis(100) || d > Duration::from_secs(3600))
-        {
-            return bad(
-                "capture_timeout",
-                format!("{} is outside 100ms..=1h", humantime::format_duration(d)),
-            );
-        }
-        for (key, v) in [
-            ("max_request_bytes", self.max_request_bytes),
-            ("max_upload_bytes", self.max_upload_bytes),
-        ] {
-            if v == Some(ByteSize(0)) {
-                return bad(key, "must be more than 0 bytes".into());
-            }
-        }
-        if let Some(t) = &self.token {
-            check_token(t).or_else(|m| bad("token", m))?;
-        }
-        if let Some(g) = &self.gpio {
-            g.check().or_else(|e| bad("gpio", e.to_string()))?;
-        }
-        if let Some(c) = &self.sim_camera {
-            c.check().or_else(|m| bad("sim_camera", m))?;
-        }
-        if let Some(r) = &self.robot {
-            r.check().or_else(|m| bad("robot", m))?;
-        }
-        if let Some(r) = &self.retention {
-            r.check().or_else(|m| bad("retention", m))?;
-        }
-        if let Some(r) = &self.remote {
-            r.check().or_else(|m| bad("remote", m))?;
-        }
-        Ok(())
-    }
-
-    /// Lays `self` over `cfg`.
-    fn apply(self, cfg: &mut Config, token_origin: &mut Option<TokenSource>) {
-        macro_rules! set {
-            ($($f:ident),*) => { $( if let Some(v) = self.$f { cfg.$f = v; } )* };
-        }
-        set!(
-            listen,
-            data,
-            camera,
-            lights,
-            allow_unauthenticated,
-            queue_size,
-            capture_timeout,
-            workers,
-            solver,
-            gpio,
-            scene,
-            inspection,
-            sim_camera,
-            robot,
-            retention
-        );
-        if let Some(r) = self.robot_listen {
-            cfg.robot_listen = r.0;
-        }
-        if self.remote.is_some() {
-            cfg.remote = self.remote;
-        }
-        if let Some(b) = self.max_request_bytes {
-            cfg.max_request_bytes = b.0;
-        }
-        if let Some(b) = self.max_upload_bytes {
-            cfg.max_upload_bytes = b.0;
-        }
-        if let Some(b) = self.min_free_bytes {
-            cfg.min_free_bytes = b.0;
-        }
-        if self.model.is_some() {
-            cfg.model = self.model;
-        }
-        if self.calibration.is_some() {
-            cfg.calibration = self.calibration;
-        }
-        if self.mask.is_some() {
-            cfg.mask = self.mask;
-        }
-        // Within one source a token file wins over a token; a later source wins over both.
-        if let Some(f) = self.token_file {
-            *token_origin = Some(TokenSource::File(f));
-        } else if let Some(t) = self.token {
-            *token_origin = Some(TokenSource::Value(t));
-        }
-    }
-}
-
-enum TokenSource {
-    Value(String),
-    File(PathBuf),
-}
-
-fn check_token(t: &str) -> Result<(), String> {
-    if t.len() < 16 {
-        return Err("the token must be at least 16 characters".into());
-    }
-    if t.chars().any(|c| c.is_whitespace() || c.is_control()) {
-        return Err("the token may not hold spaces or control characters".into());
-    }
-    Ok(())
-}
-
 /// The default data directory: `$XDG_DATA_HOME/rigd`, else `$HOME/.local/share/rigd`, else
 /// `./rigd-data`.
 pub fn default_data_dir(env: &dyn Fn(&str) -> Option<String>) -> PathBuf {
@@ -591,10 +281,10 @@ impl Config {
             layer.apply(&mut cfg, &mut token);
         }
         let layer = Layer::from_env(env)?;
-        layer.check(&|k| env_name(k).to_owned())?;
+        layer.check(&|k| env_name(k))?;
         layer.apply(&mut cfg, &mut token);
         let layer = Layer::from_args(args);
-        layer.check(&|k| flag_name(k).to_owned())?;
+        layer.check(&|k| flag_name(k).unwrap_or_else(|| k.to_owned()))?;
         layer.apply(&mut cfg, &mut token);
         if let Some(r) = &mut cfg.remote
             && let Some(t) = env("RIGD_REMOTE_TOKEN").filter(|t| !t.is_empty())

@@ -4,6 +4,7 @@ use std::collections::HashMap;
 
 use clap::Parser;
 
+use super::layer::{self, FILE_ONLY, Layer};
 use super::*;
 
 #[derive(Parser)]
@@ -253,11 +254,13 @@ fn open_addresses_without_a_token_are_refused_unless_allowed() {
 fn the_example_configuration_holds_every_key_and_loads() {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/rigd.toml");
     let text = std::fs::read_to_string(path).unwrap();
-    for (key, _, _) in NAMES {
+    for key in layer::keys() {
+        let shown = |l: &str| {
+            let l = l.trim_start_matches(['#', ' ']);
+            l.starts_with(&format!("{key} =")) || l.starts_with(&format!("[{key}]"))
+        };
         assert!(
-            text.lines().any(|l| l
-                .trim_start_matches(['#', ' '])
-                .starts_with(&format!("{key} ="))),
+            text.lines().any(shown),
             "deploy/rigd.toml does not show {key}"
         );
     }
@@ -523,4 +526,94 @@ fn the_remote_table_names_the_server_and_the_environment_gives_its_token() {
     );
     let r = resolve(&["--config", &f], &[]).unwrap().remote.unwrap();
     assert!(format!("{:#}", r.options().unwrap_err()).contains("/nonexistent/token"));
+}
+
+#[test]
+fn the_keys_are_layers_fields_and_the_docs_table_lists_each_once() {
+    let keys = layer::keys();
+    assert_eq!(keys.len(), 25, "{keys:?}");
+    assert!(keys.contains(&"listen") && keys.contains(&"remote"));
+    let doc = include_str!("../config.rs");
+    let rows: Vec<&str> = doc
+        .lines()
+        .filter_map(|l| l.strip_prefix("//! | `"))
+        .filter_map(|l| l.split('`').next())
+        .map(|k| k.trim_matches(['[', ']']))
+        .collect();
+    let mut want: Vec<&str> = keys.to_vec();
+    let mut got = rows.clone();
+    // `token_file` and `token` are two rows, as they are two keys.
+    want.sort_unstable();
+    got.sort_unstable();
+    assert_eq!(got, want, "config.rs's table and Layer's fields differ");
+    for row in doc.lines().filter(|l| l.starts_with("//! | `")) {
+        let key = row[7..].split('`').next().unwrap().trim_matches(['[', ']']);
+        let env = layer::env_name(key);
+        if !FILE_ONLY.contains(&key) {
+            assert!(row.contains(&format!("`{env}`")), "{row}: not {env}");
+        }
+        if let Some(flag) = layer::flag_name(key) {
+            assert!(row.contains(&format!("`{flag}`")), "{row}: not {flag}");
+        }
+    }
+}
+
+#[test]
+fn every_flag_is_a_key_named_after_it() {
+    use clap::CommandFactory;
+    let cmd = Cmd::command();
+    let mut flags: Vec<String> = cmd
+        .get_arguments()
+        .filter_map(|a| a.get_long())
+        .filter(|l| *l != "config" && *l != "help")
+        .map(|l| format!("--{l}"))
+        .collect();
+    let mut want: Vec<String> = layer::keys()
+        .iter()
+        .filter_map(|k| layer::flag_name(k))
+        .collect();
+    flags.sort();
+    want.sort();
+    assert_eq!(flags, want);
+}
+
+#[test]
+fn every_keys_variable_and_flag_reach_its_field() {
+    // A value no key takes: a variable that is read is either refused, naming itself, or
+    // sets its field.
+    for key in layer::keys().iter().filter(|k| !FILE_ONLY.contains(k)) {
+        let var = layer::env_name(key);
+        let env = |k: &str| (k == var).then(|| "\u{7f}not-a-value".to_owned());
+        match Layer::from_env(&env) {
+            Err(ConfigError::Invalid { origin, .. }) => assert_eq!(origin, var),
+            Err(e) => panic!("{var}: {e}"),
+            Ok(l) => assert_ne!(l, Layer::default(), "{var} is not read"),
+        }
+        // A flag with the first value it takes sets its field.
+        let Some(flag) = layer::flag_name(key) else {
+            continue;
+        };
+        let samples = [
+            "",
+            "1",
+            "127.0.0.1:1",
+            "1s",
+            "1MiB",
+            "ls",
+            "auto",
+            "sim",
+            "x",
+        ];
+        let parsed = samples.iter().find_map(|v| {
+            let argv = ["rigd", flag.as_str(), v];
+            let argv = if v.is_empty() { &argv[..2] } else { &argv[..] };
+            Cmd::try_parse_from(argv).ok()
+        });
+        let a = parsed.unwrap_or_else(|| panic!("{flag} takes none of {samples:?}"));
+        assert_ne!(
+            Layer::from_args(&a.serve),
+            Layer::default(),
+            "{flag} is not read"
+        );
+    }
 }
