@@ -18,8 +18,10 @@
 //!   `filenames.txt`) and Relight's `.lp` files.
 //! - [`png`]: 16-bit frames, masks and 8-bit normal-map views.
 //! - [`npy`]: float32 H x W x 3 normal maps as `.npy` (C or Fortran order on reading).
+//! - [`linalg`]: the workspace's small linear algebra (3 x 3 systems, normal equations).
 //! - [`metrics`]: per-pixel angular error and the summary figures DiLiGenT reports.
 //! - [`rig_model`]: `rig_model.json`, the near-light and camera model a capture carries.
+//! - [`synthetic`]: a sphere with known normals and its Lambertian frames, for tests.
 //! - [`testdata`]: where the real test data (DiLiGenT) is found, for every crate's tests.
 //! - [`window`]: rectangles of a frame and the window a stack is read through (the object's
 //!   part of a large frame).
@@ -28,11 +30,13 @@
 pub mod error;
 pub mod folder;
 pub mod lightfile;
+pub mod linalg;
 pub mod metrics;
 pub mod npy;
 pub mod png;
 pub mod rig_model;
 pub mod stack;
+pub mod synthetic;
 pub mod testdata;
 pub mod window;
 

@@ -19,25 +19,6 @@ fn object(shape: Shape, m: Material, background: bool) -> Object {
     }
 }
 
-/// Solves the 3 x 3 system `a x = b` (Cramer's rule).
-fn solve3(a: [[f64; 3]; 3], b: [f64; 3]) -> [f64; 3] {
-    let det = |m: [[f64; 3]; 3]| {
-        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
-            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
-            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
-    };
-    let d = det(a);
-    let mut x = [0.0; 3];
-    for (c, xc) in x.iter_mut().enumerate() {
-        let mut m = a;
-        for r in 0..3 {
-            m[r][c] = b[r];
-        }
-        *xc = det(m) / d;
-    }
-    x
-}
-
 #[test]
 fn lambertian_sphere_gives_its_normals_back_by_least_squares() {
     let scene = Scene {
@@ -104,7 +85,7 @@ fn lambertian_sphere_gives_its_normals_back_by_least_squares() {
                     }
                 }
             }
-            let g = solve3(ata, atb);
+            let g = rig_diligent::linalg::solve3(ata, atb).expect("the lights span 3-D");
             let len = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
             // Albedo 0.5 in green, scaled by the sensor's 0.8 at this exposure's 1.25.
             assert!((len - 0.5).abs() < 2e-3, "albedo {len}");

@@ -19,6 +19,7 @@
 use crate::SolverKind;
 use ndarray::{Array2, Array3};
 use rayon::prelude::*;
+use rig_diligent::linalg::solve3;
 use rig_diligent::{NormalMap, RigModel, Stack};
 
 use super::Solver;
@@ -272,30 +273,6 @@ pub(crate) fn fit(lights: &[[f64; 3]], v: &[f64], keep: &[bool]) -> Option<[f64;
         }
     }
     solve3(a, r)
-}
-
-/// Solves the symmetric 3 x 3 system `a x = r` by Cramer's rule, refusing near-singular `a`.
-fn solve3(a: [[f64; 3]; 3], r: [f64; 3]) -> Option<[f64; 3]> {
-    let det = |m: &[[f64; 3]; 3]| {
-        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
-            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
-            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
-    };
-    let d = det(&a);
-    let scale = a[0][0] + a[1][1] + a[2][2];
-    // Written so that a NaN determinant is refused too.
-    if d.abs().is_nan() || d.abs() <= 1e-9 * scale.powi(3) {
-        return None;
-    }
-    let mut x = [0.0; 3];
-    for (col, xc) in x.iter_mut().enumerate() {
-        let mut m = a;
-        for row in 0..3 {
-            m[row][col] = r[row];
-        }
-        *xc = det(&m) / d;
-    }
-    Some(x)
 }
 
 /// Least squares under the Lambertian model with its attached shadows,

@@ -1,6 +1,6 @@
 //! Synthetic stacks with known truth for the crate's unit tests.
 
-use ndarray::{Array2, Array3};
+use ndarray::Array3;
 use rig_diligent::{NormalMap, Stack};
 
 /// A synthetic Lambertian sphere cap with a highlight and attached shadows, under `q`
@@ -21,20 +21,7 @@ pub(crate) fn sphere(q: usize, specular: bool) -> (Stack, NormalMap) {
 pub(crate) fn sphere_lit(lights: Vec<[f32; 3]>, specular: bool) -> (Stack, NormalMap) {
     let q = lights.len();
     let (h, w) = (21, 21);
-    let mut normals = Array3::<f32>::zeros((h, w, 3));
-    let mut mask = Array2::from_elem((h, w), false);
-    for y in 0..h {
-        for x in 0..w {
-            let (nx, ny) = ((x as f32 - 10.0) / 10.5, (10.0 - y as f32) / 10.5);
-            let r2 = nx * nx + ny * ny;
-            if r2 < 0.9 {
-                mask[[y, x]] = true;
-                normals[[y, x, 0]] = nx;
-                normals[[y, x, 1]] = ny;
-                normals[[y, x, 2]] = (1.0 - r2).sqrt();
-            }
-        }
-    }
+    let (normals, mask) = rig_diligent::synthetic::sphere(h, w, 0.9);
     let e = [1.0, 0.8, 1.3];
     let frames = lights
         .iter()

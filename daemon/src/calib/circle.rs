@@ -6,8 +6,8 @@
 
 use ndarray::Array2;
 
-use super::linalg::NormalEquations;
 use super::raster;
+use rig_diligent::linalg::NormalEquations;
 
 /// A circle in pixel coordinates.
 #[derive(Clone, Copy, Debug, PartialEq)]

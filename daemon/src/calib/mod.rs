@@ -7,6 +7,8 @@
 //!
 //! # Layout
 //! - [`lights`]: [`calibrate_lights`], directions (and LED positions) from sphere frames.
+//! - [`folder`]: reading a calibration folder (or light file) back: the light table and the
+//!   rig model `rigd serve` uses.
 //! - [`lightfiles`]: writing them: DiLiGenT or Relight `.lp` light files, LED positions, the
 //!   printed summary, directions seen from a point.
 //! - [`sphere`]: finding the spheres' outlines (mask edge or sub-pixel edges in the frames).
@@ -21,16 +23,16 @@
 //! - [`circle`]: circle fitting (algebraic, robust geometric) and sub-pixel edges.
 //! - [`morph`]: binary morphology (distance transform, open, close, holes, components).
 //! - [`poly`]: smooth 2-D polynomial fits over the image (centre values, flat fields).
-//! - [`raster`], [`linalg`]: small image and linear-algebra helpers.
+//! - [`raster`]: small image helpers (the linear algebra is `rig_diligent::linalg`).
 //! - [`error`]: the error type, [`CalibError`].
 
 pub mod circle;
 pub mod error;
+pub mod folder;
 pub mod highlight;
 pub mod intensities;
 pub mod lightfiles;
 pub mod lights;
-pub mod linalg;
 pub mod mask;
 pub mod morph;
 pub mod near;

@@ -107,7 +107,7 @@ pub fn triangulate(rays: &[([f64; 3], [f64; 3])]) -> Result<Placement, Placement
             }
         }
     }
-    let x = super::linalg::solve(&a, &b).ok_or(PlacementError::Parallel {
+    let x = rig_diligent::linalg::solve(&a, &b).ok_or(PlacementError::Parallel {
         angle_deg: max_angle,
     })?;
     let p = [x[0], x[1], x[2]];

@@ -1,8 +1,8 @@
 //! Smooth 2-D polynomials over the image: least-squares fits of a field sampled on some
 //! pixels (a white target), evaluated anywhere.
 
-use super::linalg::NormalEquations;
 use super::raster;
+use rig_diligent::linalg::NormalEquations;
 
 /// A polynomial `sum a_ij u^i v^j`, `i + j <= degree`, in coordinates scaled to -1..1 over
 /// the image (`u` along the columns, `v` along the rows).

@@ -12,8 +12,8 @@ use rig_diligent::rig_model::{CameraModel, FORMAT, PointLight, RigModel};
 
 use super::intensities::{self, IntensityOptions, Target};
 use super::lights::{LightCalibration, unit};
-use super::linalg::NormalEquations;
 use super::{CalibError, Result, raster};
+use rig_diligent::linalg::NormalEquations;
 
 /// Options of [`LightCalibration::rig_model`].
 #[derive(Clone, Debug, PartialEq)]

@@ -9,7 +9,7 @@ use std::sync::{Arc, Condvar, Mutex};
 use std::time::Duration;
 
 use ndarray::{Array2, Array3};
-use rig_diligent::{NormalMap, Stack};
+use rig_diligent::{NormalMap, Stack, linalg};
 use rig_solve::SolverKind;
 use tokio::sync::Semaphore;
 
@@ -140,24 +140,7 @@ pub fn ring_light(k: u16, n: usize) -> [f32; 3] {
 /// object is where the normal is within 50 degrees of the view axis, so no pixel is in
 /// shadow under [`ring_light`]s.
 pub fn sphere(h: usize, w: usize) -> (NormalMap, Array2<bool>) {
-    let r = 0.5 * h.min(w) as f32;
-    let (cy, cx) = (0.5 * h as f32, 0.5 * w as f32);
-    let mut n = Array3::zeros((h, w, 3));
-    let mut mask = Array2::from_elem((h, w), false);
-    for y in 0..h {
-        for x in 0..w {
-            let u = (x as f32 + 0.5 - cx) / r;
-            let v = -(y as f32 + 0.5 - cy) / r; // y up
-            let z2 = 1.0 - u * u - v * v;
-            if z2 > 0.0 && z2.sqrt() > 50f32.to_radians().cos() {
-                n[[y, x, 0]] = u;
-                n[[y, x, 1]] = v;
-                n[[y, x, 2]] = z2.sqrt();
-                mask[[y, x]] = true;
-            }
-        }
-    }
-    (n, mask)
+    rig_diligent::synthetic::sphere(h, w, 50f32.to_radians().sin().powi(2))
 }
 
 #[async_trait::async_trait]
@@ -346,7 +329,9 @@ impl Reconstructor for FakeReconstructor {
                 }
             }
         } else {
-            let inv = normal_matrix_inverse(&stack.lights).ok_or("the lights are degenerate")?;
+            let inv = linalg::inverse3(linalg::normal_matrix(&stack.lights))
+                .ok_or("the lights are degenerate")?
+                .map(|row| row.map(|v| v as f32));
             let mut residual = 0.0f64;
             for ((y, x), &m) in stack.mask.indexed_iter() {
                 if !m {
@@ -403,32 +388,4 @@ impl Reconstructor for FakeReconstructor {
             lighting: None,
         })
     }
-}
-
-/// (L^T L)^-1 for unit light directions L (q x 3); none if singular.
-fn normal_matrix_inverse(lights: &[[f32; 3]]) -> Option<[[f32; 3]; 3]> {
-    let mut a = [[0f64; 3]; 3];
-    for l in lights {
-        for r in 0..3 {
-            for c in 0..3 {
-                a[r][c] += f64::from(l[r]) * f64::from(l[c]);
-            }
-        }
-    }
-    let det = a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1])
-        - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
-        + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0]);
-    if det.abs() < 1e-9 {
-        return None;
-    }
-    let mut inv = [[0f32; 3]; 3];
-    for (r, row) in inv.iter_mut().enumerate() {
-        for (c, v) in row.iter_mut().enumerate() {
-            // Cofactor of (c, r) over the determinant.
-            let (r1, r2) = ((c + 1) % 3, (c + 2) % 3);
-            let (c1, c2) = ((r + 1) % 3, (r + 2) % 3);
-            *v = ((a[r1][c1] * a[r2][c2] - a[r1][c2] * a[r2][c1]) / det) as f32;
-        }
-    }
-    Some(inv)
 }

@@ -4,30 +4,30 @@
 //! |---|---|---|
 //! | `sim` | `sim` | the simulated controller (firmware core behind a pty, real serial backend) and the simulated camera, triggered by the controller's pulses ([`super::sim`]) |
 //! | `aravis-sim` | `sim` | the same controller; aravis's fake GigE Vision camera on 127.0.0.1 serving the scene over the real protocol (feature `aravis`) |
-//! | `aravis[:ID]`, `v4l2[:DEV]` | `serial:PATH`, `serial:usb:VID:PID`, `gpio` | real hardware: a calibration file is required ([`load_calibration`]) |
+//! | `aravis[:ID]`, `v4l2[:DEV]` | `serial:PATH`, `serial:usb:VID:PID`, `gpio` | real hardware: a calibration file is required ([`crate::calib::folder::load_calibration`]) |
 //!
 //! A simulated camera renders what the simulated controller lights, so it needs
 //! `lights = sim`; real LEDs cannot light a simulated scene, nor simulated LEDs a real one:
 //! both mixes are refused with a message saying so. The solvers are [`SolverSet`]: the CNN
 //! (the shipped model, or `model`) unless `solver` names another default.
 
-use std::path::Path;
 use std::sync::Arc;
 
 use anyhow::{Context as _, bail};
-use rig_diligent::lightfile;
 
+use super::live_rig::LiveRig;
+use super::open::{open_camera, open_gpio, open_serial};
 use super::sim::{self, SimRig};
 use super::solvers::SolverSet;
+use crate::calib::folder::{load_calibration, load_rig_model};
 use crate::capture::sequencer::{Calibration, RigSequencer, SequencerOptions, SimTruth};
 use crate::capture::{Reconstructor, Sequencer};
 use crate::config::{CameraSpec, Config, LightsSpec, MaskSpec};
-use crate::http::{Component, RigDescription, RigInfo};
+use crate::http::RigInfo;
 use crate::hw::camera::Camera;
 use crate::hw::camera::watch::WatchedCamera;
 use crate::hw::lights::LightController;
 use crate::hw::lights::port::PortSpec;
-use crate::hw::lights::serial::{SerialLights, SerialOptions};
 use crate::prometheus::MetricsSource;
 
 /// A boxed future: what a [`Closer`] returns.
@@ -177,81 +177,6 @@ async fn rig_backends(config: &Config, solvers: SolverSet) -> anyhow::Result<Bac
     }
 }
 
-/// The rig as it is now: the controller's link, the camera's identity and how its last
-/// calls went.
-struct LiveRig {
-    lights: Arc<dyn LightController>,
-    camera: Arc<WatchedCamera>,
-    controller_driver: String,
-    port: String,
-    solvers: Arc<SolverSet>,
-    simulated: bool,
-    rig_model: Option<rig_diligent::RigModel>,
-    warnings: Vec<String>,
-}
-
-impl RigInfo for LiveRig {
-    fn describe(&self) -> RigDescription {
-        let health = self.lights.health().borrow().clone();
-        let mut controller = Component {
-            driver: self.controller_driver.clone(),
-            description: self.port.clone(),
-            up: health.is_connected(),
-            details: Default::default(),
-        };
-        match (&health, self.lights.info()) {
-            (crate::hw::lights::Health::Disconnected(why), _) => {
-                controller.details.insert("error".into(), why.clone());
-            }
-            (_, Some(i)) => {
-                controller
-                    .details
-                    .insert("firmware".into(), i.firmware.to_string());
-                controller
-                    .details
-                    .insert("protocol".into(), i.version.to_string());
-                controller.details.insert("leds".into(), i.leds.to_string());
-            }
-            _ => {}
-        }
-        let ci = self.camera.info();
-        let health = self.camera.health();
-        let mut camera = Component {
-            driver: ci.driver.clone(),
-            description: ci.model.clone(),
-            up: health.up(),
-            details: Default::default(),
-        };
-        if let Some(e) = &health.last_error {
-            camera.details.insert("last_error".into(), e.clone());
-        }
-        camera.details.insert(
-            "consecutive_failures".into(),
-            health.consecutive_failures.to_string(),
-        );
-        camera
-            .details
-            .insert("frames".into(), health.frames.to_string());
-        camera
-            .details
-            .insert("size".into(), format!("{} x {}", ci.width, ci.height));
-        camera
-            .details
-            .insert("pixel_format".into(), ci.pixel_format.clone());
-        camera
-            .details
-            .insert("hardware_trigger".into(), ci.hardware_trigger.to_string());
-        RigDescription {
-            controller,
-            camera,
-            model: self.solvers.component(),
-            simulated: self.simulated,
-            rig_model: self.rig_model.clone(),
-            warnings: self.warnings.clone(),
-        }
-    }
-}
-
 /// The parts every rig is assembled from.
 struct Parts {
     lights: Arc<dyn LightController>,
@@ -301,14 +226,6 @@ fn assemble(parts: Parts, solvers: SolverSet, mut warnings: Vec<String>) -> Back
     b.warnings = warnings;
     b.lights = Some(input_lights);
     b
-}
-
-/// Opens the LED controller at `port` through the serial backend.
-async fn open_serial(port: &PortSpec, label: &str) -> anyhow::Result<Arc<dyn LightController>> {
-    let lights = SerialLights::open(port.clone(), SerialOptions::default())
-        .await
-        .with_context(|| format!("opening the LED controller on {label}"))?;
-    Ok(lights)
 }
 
 /// The mask a configuration asks for; `scene` is the simulated camera's exact one.
@@ -468,187 +385,9 @@ async fn hardware(
     ))
 }
 
-#[cfg(feature = "gpio")]
-async fn open_gpio(config: &Config) -> anyhow::Result<Arc<dyn LightController>> {
-    let l = crate::hw::lights::gpio::GpioLights::open(&config.gpio)
-        .await
-        .context("opening the GPIO LEDs")?;
-    Ok(l)
-}
-
-#[cfg(not(feature = "gpio"))]
-async fn open_gpio(_: &Config) -> anyhow::Result<Arc<dyn LightController>> {
-    bail!("lights = gpio needs rigd built with --features gpio (on the Raspberry Pi)")
-}
-
-async fn open_camera(spec: &CameraSpec) -> anyhow::Result<Arc<dyn Camera>> {
-    match spec {
-        #[cfg(feature = "aravis")]
-        CameraSpec::Aravis { device } => {
-            use crate::hw::camera::aravis::{AravisCamera, AravisOptions};
-            let device = device.clone();
-            let c = tokio::task::spawn_blocking(move || {
-                AravisCamera::open(device.as_deref(), AravisOptions::default())
-            })
-            .await?
-            .context("opening the GenICam camera")?;
-            Ok(Arc::new(c))
-        }
-        #[cfg(feature = "v4l2")]
-        CameraSpec::V4l2 { device } => {
-            use crate::hw::camera::uvc::UvcOptions;
-            use crate::hw::camera::v4l2::V4l2Camera;
-            let device = device.clone();
-            let c = tokio::task::spawn_blocking(move || {
-                V4l2Camera::open(device.as_deref(), UvcOptions::default())
-            })
-            .await?
-            .context("opening the V4L2 camera")?;
-            Ok(Arc::new(c))
-        }
-        #[cfg(not(feature = "aravis"))]
-        CameraSpec::Aravis { .. } => {
-            bail!("camera aravis needs rigd built with --features aravis (Debian: libaravis-dev)")
-        }
-        #[cfg(not(feature = "v4l2"))]
-        CameraSpec::V4l2 { .. } => {
-            bail!("camera v4l2 needs rigd built with --features v4l2 (Debian: libclang-dev)")
-        }
-        CameraSpec::Sim | CameraSpec::AravisSim => unreachable!("handled by backends()"),
-    }
-}
-
-/// Unit directions and RGB intensities, one of each per LED.
-pub type LightTable = (Vec<[f32; 3]>, Vec<[f32; 3]>);
-
-/// The rig model of a calibration folder (`rig_model.json` with one light per LED, in LED
-/// order), if it has one beside the light files.
-pub fn load_rig_model(path: &Path, leds: usize) -> anyhow::Result<Option<rig_diligent::RigModel>> {
-    let p = path.join(rig_diligent::rig_model::FILE);
-    if !path.is_dir() || !p.is_file() {
-        return Ok(None);
-    }
-    let m = rig_diligent::RigModel::read(&p)?;
-    if leds > 0 && m.len() != leds {
-        bail!(
-            "{}: {} lights for a controller with {leds} LEDs (one per LED, in LED order)",
-            p.display(),
-            m.len()
-        );
-    }
-    Ok(Some(m))
-}
-
-/// Reads a light calibration for `leds` LEDs (0: as many as the file has): a folder with
-/// `light_directions.txt` and `light_intensities.txt` (equal intensities when that file is
-/// missing), or one light file (`.lp`: Relight's; else DiLiGenT's `x y z` per line), one
-/// light per LED in LED order. Directions are normalised.
-pub fn load_calibration(path: &Path, leds: usize) -> anyhow::Result<LightTable> {
-    let ctx = || format!("reading the light calibration {}", path.display());
-    let (dirs, ints) = if path.is_dir() {
-        let d = lightfile::read_triples(&path.join("light_directions.txt")).with_context(ctx)?;
-        let ip = path.join("light_intensities.txt");
-        let i = if ip.is_file() {
-            Some(lightfile::read_triples(&ip).with_context(ctx)?)
-        } else {
-            None
-        };
-        (d, i)
-    } else if path
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("lp"))
-    {
-        let e = lightfile::read_lp(path).with_context(ctx)?;
-        (e.iter().map(|e| e.direction).collect(), None)
-    } else {
-        (lightfile::read_triples(path).with_context(ctx)?, None)
-    };
-    if leds > 0 && dirs.len() != leds {
-        bail!(
-            "{}: {} light directions for a controller with {leds} LEDs (one per LED, in LED order)",
-            path.display(),
-            dirs.len()
-        );
-    }
-    let ints = ints.unwrap_or_else(|| vec![[1.0; 3]; dirs.len()]);
-    if ints.len() != dirs.len() {
-        bail!(
-            "{}: {} intensities for {} directions",
-            path.display(),
-            ints.len(),
-            dirs.len()
-        );
-    }
-    let mut out = Vec::with_capacity(dirs.len());
-    for (k, d) in dirs.iter().enumerate() {
-        let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-        if !n.is_finite() || n < 1e-6 || d[2] <= 0.0 {
-            bail!(
-                "{}: light {} has direction {d:?}, not one toward the camera's side (z > 0)",
-                path.display(),
-                k + 1
-            );
-        }
-        out.push([d[0] / n, d[1] / n, d[2] / n]);
-    }
-    if let Some((k, i)) = ints
-        .iter()
-        .enumerate()
-        .find(|(_, i)| i.iter().any(|v| !v.is_finite() || *v <= 0.0))
-    {
-        bail!(
-            "{}: light {} has intensity {i:?} (every channel must be above 0)",
-            path.display(),
-            k + 1
-        );
-    }
-    Ok((out, ints))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn calibration_folders_and_light_files_load_and_bad_ones_are_explained() {
-        let dir = tempfile::tempdir().unwrap();
-        let d = dir.path();
-        lightfile::write_triples(
-            &d.join("light_directions.txt"),
-            &[[0.0, 0.0, 2.0], [0.6, 0.0, 0.8]],
-        )
-        .unwrap();
-        lightfile::write_triples(
-            &d.join("light_intensities.txt"),
-            &[[1.0, 0.9, 0.8], [1.1, 1.0, 1.0]],
-        )
-        .unwrap();
-        let (dirs, ints) = load_calibration(d, 2).unwrap();
-        assert_eq!(dirs[0], [0.0, 0.0, 1.0]);
-        assert_eq!(ints[1], [1.1, 1.0, 1.0]);
-        let e = load_calibration(d, 16).unwrap_err().to_string();
-        assert!(
-            e.contains("2 light directions") && e.contains("16 LEDs"),
-            "{e}"
-        );
-
-        // A bare DiLiGenT file: equal intensities.
-        let (_, ints) = load_calibration(&d.join("light_directions.txt"), 0).unwrap();
-        assert_eq!(ints, vec![[1.0; 3]; 2]);
-
-        // Relight's .lp.
-        let lp = d.join("rig.lp");
-        std::fs::write(&lp, "2\n001.png 0 0 1\n002.png 0 0.6 0.8\n").unwrap();
-        let (dirs, _) = load_calibration(&lp, 2).unwrap();
-        assert!((dirs[1][1] - 0.6).abs() < 1e-6);
-
-        // A light behind the object.
-        std::fs::write(d.join("bad.txt"), "0 0 1\n0 0 -1\n").unwrap();
-        let e = load_calibration(&d.join("bad.txt"), 2)
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("light 2"), "{e}");
-    }
 
     #[tokio::test]
     async fn mixing_simulated_and_real_parts_is_refused_with_a_reason() {

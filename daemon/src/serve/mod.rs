@@ -14,12 +14,16 @@
 //! # Layout
 //! - this file: [`Server`], [`ServeOptions`].
 //! - [`backends`](mod@backends): [`Backends`], the one place that chooses hardware from the configuration.
+//! - `open`: opening the LED controller and the camera it names (each behind its feature).
+//! - `live_rig`: what `/v1/rig` says of the running rig.
 //! - [`solvers`]: [`solvers::SolverSet`], the CNN and the classical solvers behind the scheduler.
 //! - [`sim`]: the simulated rig (controller behind its pty, simulated camera).
 //! - [`inputs`]: the robot's digital input on the LED controller starts captures.
 
 pub mod backends;
 pub mod inputs;
+mod live_rig;
+mod open;
 pub mod sim;
 pub mod solvers;
 

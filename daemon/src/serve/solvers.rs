@@ -293,24 +293,14 @@ mod tests {
                 [s * a.cos(), s * a.sin(), c]
             })
             .collect();
-        let mut frames = Vec::new();
-        let mut mask = ndarray::Array2::from_elem((h, w), false);
-        for l in &lights {
-            let mut f = ndarray::Array3::<f32>::zeros((h, w, 3));
-            for y in 0..h {
-                for x in 0..w {
-                    let (u, v) = ((x as f32 + 0.5) / 12.0 - 1.0, 1.0 - (y as f32 + 0.5) / 12.0);
-                    let r2 = u * u + v * v;
-                    if r2 < 0.8 {
-                        mask[[y, x]] = true;
-                        let n = [u, v, (1.0 - r2).sqrt()];
-                        let d = (n[0] * l[0] + n[1] * l[1] + n[2] * l[2]).max(0.0) * 0.5;
-                        f.slice_mut(ndarray::s![y, x, ..]).fill(d);
-                    }
-                }
-            }
-            frames.push(f);
-        }
+        let (normals, mask) = rig_diligent::synthetic::sphere(h, w, 0.8);
+        let frames = lights
+            .iter()
+            .map(|&l| {
+                let s = rig_diligent::synthetic::shading(&normals, l);
+                ndarray::Array3::from_shape_fn((h, w, 3), |(y, x, _)| 0.5 * s[[y, x]])
+            })
+            .collect();
         Stack {
             names: (1..=lights.len()).map(|k| format!("{k:03}.png")).collect(),
             intensities: vec![[1.0; 3]; lights.len()],

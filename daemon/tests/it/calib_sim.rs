@@ -510,10 +510,10 @@ fn command_line_writes_a_calibration_folder() {
         assert!((a[0] / b[0] - 1.0).abs() < 0.03, "{a:?} vs {b:?}");
     }
     // What the daemon reads from it.
-    let (d, _) = rigd::serve::backends::load_calibration(&out, 16).unwrap();
+    let (d, _) = rigd::calib::folder::load_calibration(&out, 16).unwrap();
     assert_eq!(d.len(), 16);
     assert!(
-        rigd::serve::backends::load_rig_model(&out, 16)
+        rigd::calib::folder::load_rig_model(&out, 16)
             .unwrap()
             .is_some()
     );

@@ -101,7 +101,7 @@ fn least_squares(dark: &Array2<f32>, frames: &[Array2<f32>], gt: &GroundTruth) -
             }
         }
     }
-    let inv = invert(ata);
+    let inv = rig_diligent::linalg::inverse3(ata).expect("the lights span 3-D");
     let mut out = Array3::zeros((h, w, 3));
     for y in 0..h {
         for x in 0..w {
@@ -125,20 +125,6 @@ fn least_squares(dark: &Array2<f32>, frames: &[Array2<f32>], gt: &GroundTruth) -
         }
     }
     out
-}
-
-fn invert(m: [[f64; 3]; 3]) -> [[f64; 3]; 3] {
-    let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
-        - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
-        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
-    // The adjugate's entries are cofactors of the transposed position.
-    std::array::from_fn(|i| {
-        std::array::from_fn(|j| {
-            let (a, b) = ((j + 1) % 3, (j + 2) % 3);
-            let (c, d) = ((i + 1) % 3, (i + 2) % 3);
-            (m[a][c] * m[b][d] - m[a][d] * m[b][c]) / det
-        })
-    })
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
