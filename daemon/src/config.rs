@@ -22,7 +22,7 @@
 //! | `calibration` | none (simulated rigs: exact) | `RIGD_CALIBRATION` | `--calibration` |
 //! | `mask` | `scene` on simulated cameras, else `auto` (or a PNG path) | `RIGD_MASK` | `--mask` |
 //! | `scene` | `lathe` (any `rig-sim scenes` name, or a scene file) | `RIGD_SCENE` | `--scene` |
-//! | `[gpio]` | the pin map of `hw::lights::gpio::GpioConfig::default()` | | |
+//! | `[gpio]` | the pin map of `hw::leds::gpio::GpioConfig::default()` | | |
 //! | `[inspection]` | `enabled = false`; the keys of `rig_solve::inspect::Options` | | |
 //! | `[retention]` | keep everything; `max_age` (e.g. `30d`), `max_captures`, `interval` (`10m`) | | |
 //! | `[remote]` | none (the network runs in-process); `url`, `model` (`mtpscnn`), `version`, `timeout` (`30s`), `token`, `token_file`, `ca`, `encoding` (`binary`, `json`), `fallback` (`local`, `ls`, `robust`, `none`) | `RIGD_REMOTE_TOKEN` (the token) | |
@@ -43,7 +43,7 @@
 //! - this file: [`Config`], [`ServeArgs`], loading and precedence.
 //! - `layer`: one source's values (`Layer`, whose fields are the keys every other list is
 //!   derived from or checked against), checked and laid over the defaults.
-//! - [`values`]: [`CameraSpec`], [`LightsSpec`], [`MaskSpec`], [`ByteSize`], [`RobotListen`],
+//! - [`values`]: [`CameraSpec`], [`LedsSpec`], [`MaskSpec`], [`ByteSize`], [`RobotListen`],
 //!   [`RobotConfig`].
 
 mod layer;
@@ -54,12 +54,12 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use layer::{Layer, TokenSource, check_token, env_name, flag_name};
-pub use values::{ByteSize, CameraSpec, LightsSpec, MaskSpec, RobotConfig, RobotListen};
+pub use values::{ByteSize, CameraSpec, LedsSpec, MaskSpec, RobotConfig, RobotListen};
 
 use crate::capture::InspectionConfig;
 use crate::capture::retention::RetentionPolicy;
 use crate::hw::camera::sim::SimCameraSettings;
-use crate::hw::lights::gpio::GpioConfig;
+use crate::hw::leds::gpio::GpioConfig;
 use crate::infer::RemoteConfig;
 use rig_solve::SolverKind;
 
@@ -78,7 +78,7 @@ pub struct Config {
     /// Camera backend.
     pub camera: CameraSpec,
     /// LED backend.
-    pub lights: LightsSpec,
+    pub lights: LedsSpec,
     /// Bearer token for mutating endpoints; none means no authentication.
     pub token: Option<String>,
     /// Serve a non-loopback `listen` without a token (else that is an error).
@@ -169,7 +169,7 @@ pub struct ServeArgs {
     pub camera: Option<CameraSpec>,
     /// LEDs: sim, serial:PATH, gpio [env: RIGD_LIGHTS] [default: sim]
     #[arg(long, value_name = "LIGHTS")]
-    pub lights: Option<LightsSpec>,
+    pub lights: Option<LedsSpec>,
     /// File holding the bearer token [env: RIGD_TOKEN_FILE; or the token itself in RIGD_TOKEN]
     #[arg(long, value_name = "FILE")]
     pub token_file: Option<PathBuf>,
@@ -236,7 +236,7 @@ impl Config {
             data: default_data_dir(env),
             robot_listen: Some(SocketAddr::from(([127, 0, 0, 1], 9100))),
             camera: CameraSpec::Sim,
-            lights: LightsSpec::Sim,
+            lights: LedsSpec::Sim,
             token: None,
             allow_unauthenticated: false,
             queue_size: 8,

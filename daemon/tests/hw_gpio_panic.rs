@@ -5,9 +5,9 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use rig_firmware::{LedOutputs, TriggerInput, TriggerOutput};
-use rigd::hw::lights::LightController;
-use rigd::hw::lights::gpio::{GpioBoard, GpioConfig, GpioLights, KillSwitch};
-use rigd::hw::lights::serial::SerialOptions;
+use rigd::hw::leds::LedController;
+use rigd::hw::leds::gpio::{GpioBoard, GpioConfig, GpioLeds, KillSwitch};
+use rigd::hw::leds::serial::SerialOptions;
 
 #[derive(Clone, Default)]
 struct Board(Arc<Mutex<([u16; 16], bool)>>);
@@ -47,7 +47,7 @@ async fn a_panic_on_another_thread_darkens_the_leds() {
         retries: 5,
         ..SerialOptions::default()
     };
-    let lights = GpioLights::open_with(board.clone(), &GpioConfig::default(), options)
+    let lights = GpioLeds::open_with(board.clone(), &GpioConfig::default(), options)
         .await
         .unwrap();
     lights.set_led(4, 65535).await.unwrap();

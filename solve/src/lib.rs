@@ -18,7 +18,7 @@
 //!
 //! # Layout
 //! - [`error`]: the error type, [`SolveError`].
-//! - [`lights`]: [`LightSelection`] (`--lights all|16|LIST`), farthest-point spreading.
+//! - [`selection`]: [`LightSelection`] (`--lights all|16|LIST`), farthest-point spreading.
 //! - [`preprocess`]: canonical order `azimuth-v1`, cropping, `rms-v1`.
 //! - [`classical`]: least squares and robust least squares.
 //! - [`cnn`]: the network: model card, contract check, the native executor and tract, tiling.
@@ -34,11 +34,11 @@ pub mod cnn;
 pub mod error;
 pub mod inspect;
 pub mod integrate;
-pub mod lights;
 pub mod mesh;
 pub mod nearfield;
 pub mod preprocess;
 pub mod rti;
+pub mod selection;
 #[cfg(test)]
 mod test_scenes;
 
@@ -53,9 +53,9 @@ use rig_diligent::{NormalMap, RigModel, Stack};
 pub use self::classical::Classical;
 pub use self::cnn::{Cnn, CnnExecutor, CnnOptions};
 pub use self::error::{Result, SolveError};
-pub use self::lights::LightSelection;
 pub use self::mesh::Mesh;
 pub use self::nearfield::{Lighting, Reconstruction};
+pub use self::selection::LightSelection;
 
 /// A photometric-stereo solver. Shared between threads (an HTTP layer holds
 /// `Arc<dyn Solver>`); `solve` takes `&self`.

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use rig_diligent::lightfile::{self, LpEntry};
 
-use super::lights::{LightCalibration, unit};
+use super::directions::{LightCalibration, unit};
 use super::{CalibError, Result};
 
 /// Light file formats.

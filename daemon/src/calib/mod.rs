@@ -6,7 +6,7 @@
 //! the camera, orthographic view along -z).
 //!
 //! # Layout
-//! - [`lights`]: [`calibrate_lights`], directions (and LED positions) from sphere frames.
+//! - [`directions`]: [`calibrate_directions`], directions (and LED positions) from sphere frames.
 //! - [`folder`]: reading a calibration folder (or light file) back: the light table and the
 //!   rig model `rigd serve` uses.
 //! - [`lightfiles`]: writing them: DiLiGenT or Relight `.lp` light files, LED positions, the
@@ -27,12 +27,12 @@
 //! - [`error`]: the error type, [`CalibError`].
 
 pub mod circle;
+pub mod directions;
 pub mod error;
 pub mod folder;
 pub mod highlight;
 pub mod intensities;
 pub mod lightfiles;
-pub mod lights;
 pub mod mask;
 pub mod morph;
 pub mod near;
@@ -42,6 +42,7 @@ pub mod report;
 pub mod rig_model;
 pub mod sphere;
 
+pub use directions::{LightCalibration, LightOptions, LightResult, calibrate_directions};
 pub use error::{CalibError, Result};
 pub use highlight::{Highlight, HighlightOptions, Rejection};
 pub use intensities::{
@@ -49,7 +50,6 @@ pub use intensities::{
     flat_fields,
 };
 pub use lightfiles::LightFormat;
-pub use lights::{LightCalibration, LightOptions, LightResult, calibrate_lights};
 pub use mask::{AutoMask, MaskOptions, Polarity, auto_mask};
 pub use near::Geometry;
 pub use rig_model::{CardFit, CardOptions, ModelOptions, fit_card};

@@ -7,8 +7,8 @@ use std::path::Path;
 
 use image::{Rgb, RgbImage};
 
+use super::directions::LightCalibration;
 use super::highlight::Rejection;
-use super::lights::LightCalibration;
 use super::{CalibError, Result};
 
 const GREEN: Rgb<u8> = Rgb([40, 230, 60]);

@@ -10,8 +10,8 @@
 use ndarray::{Array2, Array3};
 use rig_diligent::rig_model::{CameraModel, FORMAT, PointLight, RigModel};
 
+use super::directions::{LightCalibration, unit};
 use super::intensities::{self, IntensityOptions, Target};
-use super::lights::{LightCalibration, unit};
 use super::{CalibError, Result, raster};
 use rig_diligent::linalg::NormalEquations;
 

@@ -25,7 +25,7 @@ use rig_diligent::{NormalMap, Stack};
 use crate::calib::mask::{MaskOptions, auto_mask};
 use crate::capture::{BoxError, Captured, FrameInfo, FrameSink, Sequencer};
 use crate::hw::camera::{Camera, CameraSettings, TriggerMode};
-use crate::hw::lights::{LightController, MAX_LEDS, MAX_STEPS, Outcome, Sequence, Step, StepEvent};
+use crate::hw::leds::{LedController, MAX_LEDS, MAX_STEPS, Outcome, Sequence, Step, StepEvent};
 use crate::store::CaptureRequest;
 
 /// Where each LED is, as the solver needs it: from calibration (or, simulated, exact).
@@ -78,7 +78,7 @@ impl Default for SequencerOptions {
 
 /// The rig: an LED controller, a camera and their calibration.
 pub struct RigSequencer {
-    lights: Arc<dyn LightController>,
+    lights: Arc<dyn LedController>,
     camera: Arc<dyn Camera>,
     calibration: Calibration,
     ground_truth: Option<SimTruth>,
@@ -105,7 +105,7 @@ impl std::fmt::Debug for RigSequencer {
 
 /// Turns every LED off and stops the camera however the capture ends.
 struct Guard {
-    lights: Arc<dyn LightController>,
+    lights: Arc<dyn LedController>,
     camera: Arc<dyn Camera>,
 }
 
@@ -128,7 +128,7 @@ fn us(d: Duration) -> u32 {
 impl RigSequencer {
     /// A sequencer over `lights` and `camera`; `ground_truth` only for simulated rigs.
     pub fn new(
-        lights: Arc<dyn LightController>,
+        lights: Arc<dyn LedController>,
         camera: Arc<dyn Camera>,
         calibration: Calibration,
         ground_truth: Option<SimTruth>,

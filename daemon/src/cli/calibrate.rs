@@ -238,7 +238,7 @@ fn calibrate_spheres(
     if let Some(m) = &a.mask {
         opts.mask = Some(png::read_mask(m)?);
     }
-    let cal = calib::calibrate_lights(&frames, &opts)?;
+    let cal = calib::calibrate_directions(&frames, &opts)?;
     print!("{}", cal.summary());
     if let Some(r) = &a.report {
         calib::report::write_report(r, &cal)?;

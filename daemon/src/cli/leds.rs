@@ -12,11 +12,11 @@ use anyhow::Context;
 use rig_proto::{ControllerInfo, PROTOCOL, board};
 use rig_sim::controller::SimController;
 
-use crate::hw::lights::port::{self, PortSpec};
-use crate::hw::lights::serial::{SerialLights, SerialOptions};
+use crate::hw::leds::port::{self, PortSpec};
+use crate::hw::leds::serial::{SerialLeds, SerialOptions};
 use tokio::sync::broadcast;
 
-use crate::hw::lights::{LightController, LightError, LightEvent, Sequence, StepEvent};
+use crate::hw::leds::{LedController, LedError, LightEvent, Sequence, StepEvent};
 
 /// The `leds` subcommands.
 #[derive(Debug, clap::Subcommand)]
@@ -105,7 +105,7 @@ pub fn run(command: Command) -> anyhow::Result<()> {
     })
 }
 
-async fn run_on(command: &Command, lights: Arc<dyn LightController>) -> anyhow::Result<()> {
+async fn run_on(command: &Command, lights: Arc<dyn LedController>) -> anyhow::Result<()> {
     match *command {
         Command::List => unreachable!(),
         Command::Hello(_) => {
@@ -182,7 +182,7 @@ async fn run_on(command: &Command, lights: Arc<dyn LightController>) -> anyhow::
 }
 
 async fn run_sequence(
-    lights: &dyn LightController,
+    lights: &dyn LedController,
     sequence: &Sequence,
     leds: &[u8],
 ) -> anyhow::Result<()> {
@@ -230,7 +230,7 @@ async fn run_sequence(
 
 async fn connect(
     target: &Target,
-) -> anyhow::Result<(Arc<dyn LightController>, Option<SimController>)> {
+) -> anyhow::Result<(Arc<dyn LedController>, Option<SimController>)> {
     let (spec, sim) = if target.sim {
         let sim = SimController::spawn().context("starting the simulated controller")?;
         eprintln!("simulated controller on {}", sim.path().display());
@@ -238,25 +238,23 @@ async fn connect(
     } else {
         (target.port.clone(), None)
     };
-    let lights = SerialLights::open(spec.clone(), SerialOptions::default())
+    let lights = SerialLeds::open(spec.clone(), SerialOptions::default())
         .await
         .map_err(|e| explain(e, &spec))?;
     Ok((lights, sim))
 }
 
 /// Adds what a person at the bench can do about an error.
-fn explain(e: LightError, spec: &PortSpec) -> anyhow::Error {
+fn explain(e: LedError, spec: &PortSpec) -> anyhow::Error {
     let hint = match &e {
-        LightError::NoPort { .. } => {
-            "is the controller plugged in? `rigd leds list` shows the ports"
-        }
-        LightError::NotFound { .. } => {
+        LedError::NoPort { .. } => "is the controller plugged in? `rigd leds list` shows the ports",
+        LedError::NotFound { .. } => {
             "plug the controller in, or name its port with --port; `rigd leds list` shows the ports"
         }
-        LightError::WrongDevice { .. } => {
+        LedError::WrongDevice { .. } => {
             "is this the rig's LED controller, flashed with firmware/rp2040?"
         }
-        LightError::Version(_) => "flash the firmware that matches this rigd (firmware/README.md)",
+        LedError::Version(_) => "flash the firmware that matches this rigd (firmware/README.md)",
         _ => "",
     };
     let hint = if hint.is_empty() {

@@ -12,12 +12,12 @@ use std::time::Duration;
 
 use serde::Deserialize;
 
-use super::values::{self, ByteSize, CameraSpec, LightsSpec, MaskSpec, RobotConfig, RobotListen};
+use super::values::{self, ByteSize, CameraSpec, LedsSpec, MaskSpec, RobotConfig, RobotListen};
 use super::{Config, ConfigError, ServeArgs};
 use crate::capture::InspectionConfig;
 use crate::capture::retention::RetentionPolicy;
 use crate::hw::camera::sim::SimCameraSettings;
-use crate::hw::lights::gpio::GpioConfig;
+use crate::hw::leds::gpio::GpioConfig;
 use crate::infer::RemoteConfig;
 use rig_solve::SolverKind;
 
@@ -92,7 +92,7 @@ pub(super) struct Layer {
     #[serde(default, deserialize_with = "values::from_str")]
     camera: Option<CameraSpec>,
     #[serde(default, deserialize_with = "values::from_str")]
-    lights: Option<LightsSpec>,
+    lights: Option<LedsSpec>,
     token: Option<String>,
     token_file: Option<PathBuf>,
     allow_unauthenticated: Option<bool>,

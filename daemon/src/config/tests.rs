@@ -41,7 +41,7 @@ fn defaults_are_the_documented_ones() {
     assert_eq!(c.data, PathBuf::from("/home/op/.local/share/rigd"));
     assert_eq!(
         (c.camera.clone(), c.lights.clone()),
-        (CameraSpec::Sim, LightsSpec::Sim)
+        (CameraSpec::Sim, LedsSpec::Sim)
     );
     assert_eq!((c.queue_size, c.workers), (8, 1));
     assert_eq!(c.capture_timeout, Duration::from_secs(60));
@@ -99,7 +99,7 @@ token = "0123456789abcdef-file"
     assert_eq!(c.camera, CameraSpec::V4l2 { device: None });
     assert_eq!(
         c.lights,
-        LightsSpec::Serial("/dev/ttyACM0".into()),
+        LedsSpec::Serial("/dev/ttyACM0".into()),
         "file beats default"
     );
     assert_eq!(c.capture_timeout, Duration::from_secs(90));

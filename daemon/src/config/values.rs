@@ -72,7 +72,7 @@ impl fmt::Display for CameraSpec {
 
 /// Which LED backend to use.
 #[derive(Clone, Debug, PartialEq, Eq)]
-pub enum LightsSpec {
+pub enum LedsSpec {
     /// The simulated LED controller (the firmware's logic behind a pseudo-terminal).
     Sim,
     /// The LED controller on this serial port (USB CDC, VID:PID 1209:0001).
@@ -81,16 +81,16 @@ pub enum LightsSpec {
     Gpio,
 }
 
-impl FromStr for LightsSpec {
+impl FromStr for LedsSpec {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
         match s.split_once(':') {
-            None if s == "sim" => Ok(LightsSpec::Sim),
-            None if s == "gpio" => Ok(LightsSpec::Gpio),
+            None if s == "sim" => Ok(LedsSpec::Sim),
+            None if s == "gpio" => Ok(LedsSpec::Gpio),
             None if s == "serial" => {
                 Err("lights \"serial\" needs a port: serial:/dev/ttyACM0 (or the udev link)".into())
             }
-            Some(("serial", p)) if !p.is_empty() => Ok(LightsSpec::Serial(PathBuf::from(p))),
+            Some(("serial", p)) if !p.is_empty() => Ok(LedsSpec::Serial(PathBuf::from(p))),
             Some(("serial", _)) => Err("lights \"serial:\" needs a port after the colon".into()),
             _ => Err(format!(
                 "unknown lights {s:?} (expected sim, serial:PATH or gpio)"
@@ -99,12 +99,12 @@ impl FromStr for LightsSpec {
     }
 }
 
-impl fmt::Display for LightsSpec {
+impl fmt::Display for LedsSpec {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            LightsSpec::Sim => f.write_str("sim"),
-            LightsSpec::Serial(p) => write!(f, "serial:{}", p.display()),
-            LightsSpec::Gpio => f.write_str("gpio"),
+            LedsSpec::Sim => f.write_str("sim"),
+            LedsSpec::Serial(p) => write!(f, "serial:{}", p.display()),
+            LedsSpec::Gpio => f.write_str("gpio"),
         }
     }
 }
@@ -350,17 +350,17 @@ mod tests {
         assert!(e.contains("expected sim, aravis"), "{e}");
         assert!("sim:x".parse::<CameraSpec>().is_err());
         for s in ["sim", "gpio", "serial:/dev/ttyACM0"] {
-            assert_eq!(s.parse::<LightsSpec>().unwrap().to_string(), s);
+            assert_eq!(s.parse::<LedsSpec>().unwrap().to_string(), s);
         }
         assert!(
             "serial"
-                .parse::<LightsSpec>()
+                .parse::<LedsSpec>()
                 .unwrap_err()
                 .contains("needs a port")
         );
         assert!(
             "leds"
-                .parse::<LightsSpec>()
+                .parse::<LedsSpec>()
                 .unwrap_err()
                 .contains("sim, serial:PATH or gpio")
         );

@@ -5,8 +5,8 @@
 //! - [`camera`]: the [`camera::Camera`] trait and its backends: the simulated camera, GenICam
 //!   through aravis (feature `aravis`, with aravis's fake GigE camera for `aravis-sim`), UVC
 //!   through V4L2 (feature `v4l2`).
-//! - [`lights`]: the [`lights::LightController`] trait and its backends: the LED controller
+//! - [`leds`]: the [`leds::LedController`] trait and its backends: the LED controller
 //!   board on USB serial, and LEDs on Raspberry Pi GPIO pins (rppal with feature `gpio`).
 
 pub mod camera;
-pub mod lights;
+pub mod leds;

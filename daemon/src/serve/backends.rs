@@ -22,12 +22,12 @@ use super::solvers::SolverSet;
 use crate::calib::folder::{load_calibration, load_rig_model};
 use crate::capture::sequencer::{Calibration, RigSequencer, SequencerOptions, SimTruth};
 use crate::capture::{Reconstructor, Sequencer};
-use crate::config::{CameraSpec, Config, LightsSpec, MaskSpec};
+use crate::config::{CameraSpec, Config, LedsSpec, MaskSpec};
 use crate::http::RigInfo;
 use crate::hw::camera::Camera;
 use crate::hw::camera::watch::WatchedCamera;
-use crate::hw::lights::LightController;
-use crate::hw::lights::port::PortSpec;
+use crate::hw::leds::LedController;
+use crate::hw::leds::port::PortSpec;
 use crate::prometheus::MetricsSource;
 
 /// A boxed future: what a [`Closer`] returns.
@@ -46,7 +46,7 @@ pub struct Backends {
     /// Logged at start (and shown by `/v1/rig` where the rig includes them).
     pub warnings: Vec<String>,
     /// The LED controller, whose trigger input starts captures ([`super::inputs`]).
-    pub lights: Option<Arc<dyn LightController>>,
+    pub lights: Option<Arc<dyn LedController>>,
     /// Metrics kept outside the HTTP layer (the inference server's), for `/metrics`.
     pub metrics: Vec<Arc<dyn MetricsSource>>,
     closers: Vec<Closer>,
@@ -162,14 +162,14 @@ async fn probe(
 /// The rig `config` names, with `solvers` behind it.
 async fn rig_backends(config: &Config, solvers: SolverSet) -> anyhow::Result<Backends> {
     match (&config.camera, &config.lights) {
-        (CameraSpec::Sim | CameraSpec::AravisSim, LightsSpec::Sim) => {
+        (CameraSpec::Sim | CameraSpec::AravisSim, LedsSpec::Sim) => {
             simulated(config, solvers).await
         }
         (camera @ (CameraSpec::Sim | CameraSpec::AravisSim), lights) => bail!(
             "camera {camera} renders the LEDs of the simulated controller: it needs lights = sim, \
              not {lights}"
         ),
-        (camera, LightsSpec::Sim) => bail!(
+        (camera, LedsSpec::Sim) => bail!(
             "lights = sim cannot light what the real camera {camera} sees: use lights = \
              serial:PATH or gpio, or camera = sim"
         ),
@@ -179,7 +179,7 @@ async fn rig_backends(config: &Config, solvers: SolverSet) -> anyhow::Result<Bac
 
 /// The parts every rig is assembled from.
 struct Parts {
-    lights: Arc<dyn LightController>,
+    lights: Arc<dyn LedController>,
     camera: Arc<dyn Camera>,
     calibration: Calibration,
     ground_truth: Option<SimTruth>,
@@ -333,7 +333,7 @@ async fn aravis_sim(_: &str) -> anyhow::Result<SimParts> {
 async fn hardware(
     config: &Config,
     camera: &CameraSpec,
-    lights: &LightsSpec,
+    lights: &LedsSpec,
     solvers: SolverSet,
 ) -> anyhow::Result<Backends> {
     let Some(cal_path) = &config.calibration else {
@@ -343,14 +343,14 @@ async fn hardware(
         );
     };
     let mask = mask_of(config.mask.as_ref().unwrap_or(&MaskSpec::Auto), None)?;
-    let (lights, driver, port): (Arc<dyn LightController>, _, _) = match lights {
-        LightsSpec::Serial(p) => {
+    let (lights, driver, port): (Arc<dyn LedController>, _, _) = match lights {
+        LedsSpec::Serial(p) => {
             let label = p.display().to_string();
             let spec: PortSpec = label.parse().map_err(|e: String| anyhow::anyhow!(e))?;
             (open_serial(&spec, &label).await?, "serial", label)
         }
-        LightsSpec::Gpio => (open_gpio(config).await?, "gpio", "Raspberry Pi GPIO".into()),
-        LightsSpec::Sim => unreachable!("handled by backends()"),
+        LedsSpec::Gpio => (open_gpio(config).await?, "gpio", "Raspberry Pi GPIO".into()),
+        LedsSpec::Sim => unreachable!("handled by backends()"),
     };
     let leds = lights.info().map_or(0, |i| usize::from(i.leds));
     let (directions, intensities) = load_calibration(cal_path, leds)?;
@@ -395,15 +395,15 @@ mod tests {
         let mut cfg = Config::defaults(&|_| None);
         cfg.data = data.path().into();
         cfg.solver = rig_solve::SolverKind::Ls;
-        cfg.lights = LightsSpec::Serial("/dev/ttyACM0".into());
+        cfg.lights = LedsSpec::Serial("/dev/ttyACM0".into());
         let e = backends(&cfg).await.unwrap_err().to_string();
         assert!(e.contains("needs lights = sim"), "{e}");
         cfg.camera = CameraSpec::V4l2 { device: None };
-        cfg.lights = LightsSpec::Sim;
+        cfg.lights = LedsSpec::Sim;
         let e = backends(&cfg).await.unwrap_err().to_string();
         assert!(e.contains("cannot light"), "{e}");
         // Real parts without a calibration: refused before any port is opened.
-        cfg.lights = LightsSpec::Serial("/nonexistent/tty".into());
+        cfg.lights = LedsSpec::Serial("/nonexistent/tty".into());
         let e = backends(&cfg).await.unwrap_err().to_string();
         assert!(e.contains("need a light calibration"), "{e}");
     }

@@ -8,7 +8,7 @@ use tokio::sync::broadcast::error::RecvError;
 use tokio_util::sync::CancellationToken;
 
 use crate::capture::{Scheduler, SubmitError};
-use crate::hw::lights::{LightController, LightEvent};
+use crate::hw::leds::{LedController, LightEvent};
 use crate::store::{CaptureRequest, Trigger};
 
 /// Rising edges this soon after an accepted one (by the controller's clock) are ignored: a
@@ -26,7 +26,7 @@ pub const TRIGGER_DEBOUNCE: std::time::Duration =
 /// It subscribes when called, not when the future first runs, so that an edge between
 /// `tokio::spawn(follow(..))` and the task's first poll is not lost.
 pub fn follow(
-    lights: Arc<dyn LightController>,
+    lights: Arc<dyn LedController>,
     scheduler: Scheduler,
     stop: CancellationToken,
 ) -> impl std::future::Future<Output = ()> + Send + 'static {

@@ -7,12 +7,12 @@ use super::solvers::SolverSet;
 use crate::http::{Component, RigDescription, RigInfo};
 use crate::hw::camera::Camera as _;
 use crate::hw::camera::watch::WatchedCamera;
-use crate::hw::lights::LightController;
+use crate::hw::leds::LedController;
 
 /// The rig as it is now: the controller's link, the camera's identity and how its last
 /// calls went.
 pub(super) struct LiveRig {
-    pub(super) lights: Arc<dyn LightController>,
+    pub(super) lights: Arc<dyn LedController>,
     pub(super) camera: Arc<WatchedCamera>,
     pub(super) controller_driver: String,
     pub(super) port: String,
@@ -32,7 +32,7 @@ impl RigInfo for LiveRig {
             details: Default::default(),
         };
         match (&health, self.lights.info()) {
-            (crate::hw::lights::Health::Disconnected(why), _) => {
+            (crate::hw::leds::Health::Disconnected(why), _) => {
                 controller.details.insert("error".into(), why.clone());
             }
             (_, Some(i)) => {

@@ -4,36 +4,36 @@
 
 use std::sync::Arc;
 
-use anyhow::{Context as _, bail};
+use anyhow::Context as _;
 
 use crate::config::{CameraSpec, Config};
 use crate::hw::camera::Camera;
-use crate::hw::lights::LightController;
-use crate::hw::lights::port::PortSpec;
-use crate::hw::lights::serial::{SerialLights, SerialOptions};
+use crate::hw::leds::LedController;
+use crate::hw::leds::port::PortSpec;
+use crate::hw::leds::serial::{SerialLeds, SerialOptions};
 
 /// Opens the LED controller at `port` through the serial backend.
 pub(super) async fn open_serial(
     port: &PortSpec,
     label: &str,
-) -> anyhow::Result<Arc<dyn LightController>> {
-    let lights = SerialLights::open(port.clone(), SerialOptions::default())
+) -> anyhow::Result<Arc<dyn LedController>> {
+    let lights = SerialLeds::open(port.clone(), SerialOptions::default())
         .await
         .with_context(|| format!("opening the LED controller on {label}"))?;
     Ok(lights)
 }
 
 #[cfg(feature = "gpio")]
-pub(super) async fn open_gpio(config: &Config) -> anyhow::Result<Arc<dyn LightController>> {
-    let l = crate::hw::lights::gpio::GpioLights::open(&config.gpio)
+pub(super) async fn open_gpio(config: &Config) -> anyhow::Result<Arc<dyn LedController>> {
+    let l = crate::hw::leds::gpio::GpioLeds::open(&config.gpio)
         .await
         .context("opening the GPIO LEDs")?;
     Ok(l)
 }
 
 #[cfg(not(feature = "gpio"))]
-pub(super) async fn open_gpio(_: &Config) -> anyhow::Result<Arc<dyn LightController>> {
-    bail!("lights = gpio needs rigd built with --features gpio (on the Raspberry Pi)")
+pub(super) async fn open_gpio(_: &Config) -> anyhow::Result<Arc<dyn LedController>> {
+    anyhow::bail!("lights = gpio needs rigd built with --features gpio (on the Raspberry Pi)")
 }
 
 /// The camera `spec` names (not the simulated ones, which the simulated rig opens).
@@ -64,11 +64,15 @@ pub(super) async fn open_camera(spec: &CameraSpec) -> anyhow::Result<Arc<dyn Cam
         }
         #[cfg(not(feature = "aravis"))]
         CameraSpec::Aravis { .. } => {
-            bail!("camera aravis needs rigd built with --features aravis (Debian: libaravis-dev)")
+            anyhow::bail!(
+                "camera aravis needs rigd built with --features aravis (Debian: libaravis-dev)"
+            )
         }
         #[cfg(not(feature = "v4l2"))]
         CameraSpec::V4l2 { .. } => {
-            bail!("camera v4l2 needs rigd built with --features v4l2 (Debian: libclang-dev)")
+            anyhow::bail!(
+                "camera v4l2 needs rigd built with --features v4l2 (Debian: libclang-dev)"
+            )
         }
         CameraSpec::Sim | CameraSpec::AravisSim => unreachable!("handled by backends()"),
     }

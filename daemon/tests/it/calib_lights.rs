@@ -27,7 +27,7 @@ fn worst_error(cal: &calib::LightCalibration, lights: &[[f64; 3]]) -> f64 {
 fn directions_from_mask_are_within_a_tenth_of_a_degree() {
     let lights = rig_lights(16);
     let frames = sphere_stack(H, W, &[BALL], &lights, true);
-    let cal = calib::calibrate_lights(&frames, &LightOptions::default()).unwrap();
+    let cal = calib::calibrate_directions(&frames, &LightOptions::default()).unwrap();
     assert_eq!(cal.spheres.len(), 1);
     let c = cal.spheres[0].circle();
     assert!(
@@ -45,7 +45,7 @@ fn directions_from_mask_are_within_a_tenth_of_a_degree() {
 fn directions_without_a_mask_use_sub_pixel_edges() {
     let lights = rig_lights(16);
     let frames = sphere_stack(H, W, &[BALL], &lights, false);
-    let cal = calib::calibrate_lights(&frames, &LightOptions::default()).unwrap();
+    let cal = calib::calibrate_directions(&frames, &LightOptions::default()).unwrap();
     assert_eq!(cal.spheres.len(), 1, "{}", cal.summary());
     assert_eq!(cal.spheres[0].source, calib::sphere::OutlineSource::Frames);
     let c = cal.spheres[0].circle();
@@ -87,7 +87,7 @@ fn an_invisible_sphere_is_outlined_by_its_mask_alone() {
         mask: Some(ball_mask(H, W, &[BALL])),
         dark: None,
     };
-    let cal = calib::calibrate_lights(&frames, &LightOptions::default()).unwrap();
+    let cal = calib::calibrate_directions(&frames, &LightOptions::default()).unwrap();
     assert_eq!(cal.spheres[0].source, calib::sphere::OutlineSource::Mask);
     let worst = worst_error(&cal, &lights);
     eprintln!("pixel mask alone: worst {worst:.4} deg");
@@ -95,7 +95,7 @@ fn an_invisible_sphere_is_outlined_by_its_mask_alone() {
     // Without the mask there is nothing to outline.
     let mut bare = frames.clone();
     bare.mask = None;
-    let e = calib::calibrate_lights(&bare, &LightOptions::default())
+    let e = calib::calibrate_directions(&bare, &LightOptions::default())
         .unwrap_err()
         .to_string();
     assert!(e.contains("no sphere found") && e.contains("--mask"), "{e}");
@@ -144,7 +144,7 @@ fn bad_highlights_are_rejected_with_their_reason() {
         }
     }
     frames.frames[4] = f;
-    let cal = calib::calibrate_lights(&frames, &LightOptions::default()).unwrap();
+    let cal = calib::calibrate_directions(&frames, &LightOptions::default()).unwrap();
     let why = |k: usize| cal.lights[k].rejection().cloned();
     assert!(
         matches!(why(1), Some(Rejection::Missing { .. })),
@@ -248,7 +248,7 @@ fn two_spheres_place_near_leds() {
         },
         ..LightOptions::default()
     };
-    let cal = calib::calibrate_lights(&frames, &opts).unwrap();
+    let cal = calib::calibrate_directions(&frames, &opts).unwrap();
     assert_eq!(cal.spheres.len(), 2);
     for (l, led) in cal.lights.iter().zip(&leds) {
         let p = l.position.as_ref().unwrap().as_ref().unwrap().position;
@@ -272,7 +272,7 @@ fn two_spheres_place_near_leds() {
         directions_at: Some([0.0, 0.0, 0.0]),
         ..opts.clone()
     };
-    let cal = calib::calibrate_lights(&frames, &at_origin).unwrap();
+    let cal = calib::calibrate_directions(&frames, &at_origin).unwrap();
     let mut worst = 0.0f64;
     for (l, led) in cal.lights.iter().zip(&leds) {
         let e = angle_deg(l.direction.unwrap(), *led);
@@ -289,7 +289,7 @@ fn two_spheres_place_near_leds() {
         mask: Some(ball_mask(h, w, &balls[..1])),
         ..LightOptions::default()
     };
-    let cal = calib::calibrate_lights(&frames, &opts).unwrap();
+    let cal = calib::calibrate_directions(&frames, &opts).unwrap();
     assert_eq!(cal.spheres.len(), 1);
     for (l, led) in cal.lights.iter().zip(&leds) {
         let p = l.position.as_ref().unwrap().as_ref().unwrap().position;
@@ -374,7 +374,7 @@ fn diligent_ball_highlights_agree_with_its_light_directions() {
     let dir = &rig_diligent::require_data!("diligent-ball");
     let frames = rig_diligent::folder::read_frames(dir).unwrap();
     let truth = lightfile::read_triples(&dir.join("light_directions.txt")).unwrap();
-    let cal = calib::calibrate_lights(&frames, &LightOptions::default()).unwrap();
+    let cal = calib::calibrate_directions(&frames, &LightOptions::default()).unwrap();
     assert!(cal.rejected().is_empty(), "{:?}", cal.rejected());
     let errs: Vec<f64> = cal
         .lights

@@ -76,7 +76,7 @@ fn calibrate_rig16(sensor: &str, with_mask: bool) -> (calib::LightCalibration, R
         ..LightOptions::default()
     };
     (
-        calib::calibrate_lights(&frames_of(&out.stack, with_mask), &opts).unwrap(),
+        calib::calibrate_directions(&frames_of(&out.stack, with_mask), &opts).unwrap(),
         out,
     )
 }
@@ -125,8 +125,8 @@ fn chrome_sphere_under_near_leds_within_half_a_degree() {
 #[test]
 fn chrome_sphere_under_distant_lights_within_half_a_degree() {
     let out = render("chrome-sphere", "dense96", 256, "mv12");
-    let cal =
-        calib::calibrate_lights(&frames_of(&out.stack, false), &LightOptions::default()).unwrap();
+    let cal = calib::calibrate_directions(&frames_of(&out.stack, false), &LightOptions::default())
+        .unwrap();
     assert!(cal.rejected().is_empty(), "{}", cal.summary());
     let worst = cal
         .lights
@@ -334,7 +334,7 @@ fn rig_model_from_sphere_and_card_matches_the_simulator() {
             geometry: rig16_geometry(),
             ..LightOptions::default()
         };
-        let cal = calib::calibrate_lights(&frames_of(&spheres.stack, true), &opts).unwrap();
+        let cal = calib::calibrate_directions(&frames_of(&spheres.stack, true), &opts).unwrap();
         let mut model = cal
             .rig_model(256, 256, &calib::ModelOptions::default())
             .unwrap();

@@ -5,9 +5,9 @@ use std::io::{Read, Write};
 use std::time::Duration;
 
 use rig_proto::{DeviceMsg, HostMsg, frame};
-use rigd::hw::lights::LightError;
-use rigd::hw::lights::port::PortSpec;
-use rigd::hw::lights::serial::{SerialLights, SerialOptions};
+use rigd::hw::leds::LedError;
+use rigd::hw::leds::port::PortSpec;
+use rigd::hw::leds::serial::{SerialLeds, SerialOptions};
 use serialport::{SerialPort, TTYPort};
 
 /// A pty whose far end runs `answer` on every chunk the host sends; returns the path and
@@ -46,12 +46,12 @@ fn quick() -> SerialOptions {
 #[tokio::test]
 async fn a_silent_or_babbling_device_is_the_wrong_device() {
     let (path, stop) = fake_device(|_| b"AT\r\nOK\r\n".to_vec());
-    let err = match SerialLights::open(PortSpec::Path(path.clone().into()), quick()).await {
+    let err = match SerialLeds::open(PortSpec::Path(path.clone().into()), quick()).await {
         Err(e) => e,
         Ok(_) => panic!("opened a modem as a controller"),
     };
     assert!(
-        matches!(err, LightError::WrongDevice { bytes, .. } if bytes > 0),
+        matches!(err, LedError::WrongDevice { bytes, .. } if bytes > 0),
         "{err}"
     );
     assert!(
@@ -76,12 +76,12 @@ async fn an_incompatible_controller_is_refused_naming_both_versions() {
         }
         reply
     });
-    let err = match SerialLights::open(PortSpec::Path(path.into()), quick()).await {
+    let err = match SerialLeds::open(PortSpec::Path(path.into()), quick()).await {
         Err(e) => e,
         Ok(_) => panic!("accepted an incompatible controller"),
     };
     let text = err.to_string();
-    assert!(matches!(err, LightError::Version(_)), "{text}");
+    assert!(matches!(err, LedError::Version(_)), "{text}");
     assert!(
         text.contains("controller speaks 2.7") && text.contains("host speaks 1.0"),
         "{text}"
@@ -145,11 +145,11 @@ fn ack_everything(bytes: &[u8]) -> Vec<u8> {
 #[tokio::test]
 async fn a_device_that_acks_a_hello_is_a_protocol_error_not_a_panic() {
     let (path, stop) = fake_device(ack_everything);
-    let err = match SerialLights::open(PortSpec::Path(path.into()), quick()).await {
+    let err = match SerialLeds::open(PortSpec::Path(path.into()), quick()).await {
         Err(e) => e,
         Ok(_) => panic!("accepted an ack as a hello"),
     };
-    assert!(matches!(err, LightError::Protocol(_)), "{err}");
+    assert!(matches!(err, LedError::Protocol(_)), "{err}");
     assert!(err.to_string().contains("hello answered by Ack"), "{err}");
     stop.store(true, std::sync::atomic::Ordering::SeqCst);
 }

@@ -13,14 +13,14 @@ use rigd::capture::sequencer::{RigSequencer, SequencerOptions};
 use rigd::capture::{FrameSink, Sequencer};
 use rigd::hw::camera::sim::SimCam;
 use rigd::hw::camera::{Camera, CameraError, CameraInfo, CameraSettings, Frame};
-use rigd::hw::lights::port::PortSpec;
-use rigd::hw::lights::serial::{SerialLights, SerialOptions};
-use rigd::hw::lights::{LightController, MAX_LEDS};
+use rigd::hw::leds::port::PortSpec;
+use rigd::hw::leds::serial::{SerialLeds, SerialOptions};
+use rigd::hw::leds::{LedController, MAX_LEDS};
 use rigd::serve::sim::SimRig;
 use rigd::store::{CaptureId, CaptureRequest};
 
-async fn lights_of(rig: &SimRig) -> Arc<dyn LightController> {
-    SerialLights::open(
+async fn lights_of(rig: &SimRig) -> Arc<dyn LedController> {
+    SerialLeds::open(
         PortSpec::Path(rig.controller.path().to_path_buf()),
         SerialOptions::default(),
     )

@@ -19,9 +19,9 @@ use rigd::hw::camera::aravis::fake::{SimOptions, open_sim};
 use rigd::hw::camera::convert::{ColorMode, PixelFormat};
 use rigd::hw::camera::sim::SimCam;
 use rigd::hw::camera::{Camera, CameraSettings, TriggerMode};
-use rigd::hw::lights::port::PortSpec;
-use rigd::hw::lights::serial::{SerialLights, SerialOptions};
-use rigd::hw::lights::{LightController, Sequence};
+use rigd::hw::leds::port::PortSpec;
+use rigd::hw::leds::serial::{SerialLeds, SerialOptions};
+use rigd::hw::leds::{LedController, Sequence};
 
 const SIZE: usize = 96;
 const EXPOSURE_US: u32 = 8_000;
@@ -38,7 +38,7 @@ fn luma(img: &Array3<f32>) -> Array2<f32> {
 /// waits for the frame, turns the LED off.
 async fn software_stack(
     cam: &dyn Camera,
-    lights: &dyn LightController,
+    lights: &dyn LedController,
 ) -> (Array2<f32>, Vec<Array2<f32>>) {
     cam.configure(&CameraSettings {
         exposure_us: EXPOSURE_US,
@@ -63,7 +63,7 @@ async fn software_stack(
 }
 
 /// The same with the controller timing every step and pulsing the camera's trigger line.
-async fn hardware_stack(cam: &dyn Camera, lights: &dyn LightController) -> Vec<Array2<f32>> {
+async fn hardware_stack(cam: &dyn Camera, lights: &dyn LedController) -> Vec<Array2<f32>> {
     cam.configure(&CameraSettings {
         exposure_us: EXPOSURE_US,
         trigger: TriggerMode::Hardware,
@@ -131,7 +131,7 @@ fn least_squares(dark: &Array2<f32>, frames: &[Array2<f32>], gt: &GroundTruth) -
 async fn normals_over_gige_match_the_simulated_camera_within_half_a_degree() {
     let _g = crate::one_at_a_time().await;
     let controller = SimController::spawn().unwrap();
-    let lights = SerialLights::open(
+    let lights = SerialLeds::open(
         PortSpec::Path(controller.path().into()),
         SerialOptions {
             ack_timeout: Duration::from_millis(500),

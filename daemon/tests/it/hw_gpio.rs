@@ -8,9 +8,9 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use rig_firmware::{LedOutputs, TriggerInput, TriggerOutput};
-use rigd::hw::lights::gpio::{BOARD_ID, GpioBoard, GpioConfig, GpioLights, KillSwitch};
-use rigd::hw::lights::serial::SerialOptions;
-use rigd::hw::lights::{LightController, LightEvent, Sequence};
+use rigd::hw::leds::gpio::{BOARD_ID, GpioBoard, GpioConfig, GpioLeds, KillSwitch};
+use rigd::hw::leds::serial::SerialOptions;
+use rigd::hw::leds::{LedController, LightEvent, Sequence};
 
 const MS: Duration = Duration::from_millis(1);
 
@@ -78,9 +78,9 @@ fn patient() -> SerialOptions {
     }
 }
 
-async fn open(config: GpioConfig, options: SerialOptions) -> (Arc<GpioLights>, FakeBoard) {
+async fn open(config: GpioConfig, options: SerialOptions) -> (Arc<GpioLeds>, FakeBoard) {
     let board = FakeBoard::default();
-    let lights = GpioLights::open_with(board.clone(), &config, options)
+    let lights = GpioLeds::open_with(board.clone(), &config, options)
         .await
         .unwrap();
     (lights, board)

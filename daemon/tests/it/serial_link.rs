@@ -7,14 +7,14 @@ use std::time::{Duration, Instant};
 
 use rig_proto::{Fault, Outcome};
 use rig_sim::controller::{Config, SimController};
-use rigd::hw::lights::port::PortSpec;
-use rigd::hw::lights::serial::{SerialLights, SerialOptions};
-use rigd::hw::lights::{Health, LightController, LightError, LightEvent, Sequence, StepEvent};
+use rigd::hw::leds::port::PortSpec;
+use rigd::hw::leds::serial::{SerialLeds, SerialOptions};
+use rigd::hw::leds::{Health, LedController, LedError, LightEvent, Sequence, StepEvent};
 
 const MS: Duration = Duration::from_millis(1);
 
-async fn open(sim: &SimController, options: SerialOptions) -> Arc<dyn LightController> {
-    SerialLights::open(PortSpec::Path(sim.path().into()), options)
+async fn open(sim: &SimController, options: SerialOptions) -> Arc<dyn LedController> {
+    SerialLeds::open(PortSpec::Path(sim.path().into()), options)
         .await
         .expect("open the simulated controller")
 }
@@ -163,7 +163,7 @@ async fn a_corrupted_frame_mid_sequence_aborts_it_dark_and_the_link_survives() {
             None => panic!("the run ended without an error"),
         }
     };
-    assert!(matches!(err, LightError::LostFrames(_)), "{err}");
+    assert!(matches!(err, LedError::LostFrames(_)), "{err}");
     assert!(err.to_string().contains("lost controller frames"), "{err}");
     goes_dark(
         &sim,
@@ -206,7 +206,7 @@ async fn a_disconnect_mid_sequence_is_survived() {
             None => panic!("the run ended without an error"),
         }
     };
-    assert!(matches!(err, LightError::Disconnected(_)), "{err}");
+    assert!(matches!(err, LedError::Disconnected(_)), "{err}");
     health
         .wait_for(|h| matches!(h, Health::Disconnected(_)))
         .await
@@ -320,10 +320,7 @@ async fn trigger_input_edges_and_refusals_reach_the_host() {
     assert!(e.to_string().contains("no LED 16"), "{e}");
     assert!(Sequence::one_per_led([0], 1, MS, MS, 2 * MS).is_err());
     lights.shutdown().await.unwrap();
-    assert!(matches!(
-        lights.set_led(0, 1).await,
-        Err(LightError::Closed)
-    ));
+    assert!(matches!(lights.set_led(0, 1).await, Err(LedError::Closed)));
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -12,7 +12,7 @@ use nix::fcntl::{FcntlArg, OFlag, fcntl};
 use serialport::{SerialPortType, TTYPort};
 use tokio::io::unix::AsyncFd;
 
-use super::LightError;
+use super::LedError;
 
 /// pid.codes' test VID:PID, which `firmware/rp2040` uses.
 pub const RIG_USB_ID: (u16, u16) = (0x1209, 0x0001);
@@ -84,8 +84,8 @@ pub struct PortListing {
 }
 
 /// The serial ports attached now.
-pub fn list_ports() -> Result<Vec<PortListing>, LightError> {
-    let ports = serialport::available_ports().map_err(|e| LightError::NoPort {
+pub fn list_ports() -> Result<Vec<PortListing>, LedError> {
+    let ports = serialport::available_ports().map_err(|e| LedError::NoPort {
         path: "(listing)".into(),
         reason: e.to_string(),
     })?;
@@ -113,7 +113,7 @@ pub fn list_ports() -> Result<Vec<PortListing>, LightError> {
 }
 
 /// The device path for `spec` now.
-pub fn resolve(spec: &PortSpec) -> Result<String, LightError> {
+pub fn resolve(spec: &PortSpec) -> Result<String, LedError> {
     match spec {
         PortSpec::Path(p) => Ok(p.to_string_lossy().into_owned()),
         PortSpec::Usb { vid, pid } => {
@@ -122,7 +122,7 @@ pub fn resolve(spec: &PortSpec) -> Result<String, LightError> {
                 return Ok(p.path.clone());
             }
             let seen: Vec<String> = ports.iter().map(|p| p.path.clone()).collect();
-            Err(LightError::NotFound {
+            Err(LedError::NotFound {
                 vid: *vid,
                 pid: *pid,
                 seen: if seen.is_empty() {
@@ -144,8 +144,8 @@ pub struct AsyncPort {
 impl AsyncPort {
     /// Opens `path` raw at 115200 baud (CDC-ACM ignores it), exclusively, non-blocking.
     /// Needs a tokio runtime.
-    pub fn open(path: &str) -> Result<AsyncPort, LightError> {
-        let no_port = |reason: String| LightError::NoPort {
+    pub fn open(path: &str) -> Result<AsyncPort, LedError> {
+        let no_port = |reason: String| LedError::NoPort {
             path: path.into(),
             reason,
         };

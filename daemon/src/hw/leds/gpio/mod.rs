@@ -1,19 +1,19 @@
-//! LEDs on a Raspberry Pi's GPIO pins, timed by the host: [`GpioLights`].
+//! LEDs on a Raspberry Pi's GPIO pins, timed by the host: [`GpioLeds`].
 //!
 //! The LED controller's own logic, `rig_firmware::Controller`, runs here in a thread of
 //! this process, with the pins behind its hardware traits ([`GpioBoard`]); the daemon talks
 //! to it through the serial backend over an in-process pseudo-terminal. So sequencing,
 //! trigger pulses, the watchdog and the thermal limits are the same code as on the
-//! controller board, and [`GpioLights`] is a [`LightController`] like any other.
+//! controller board, and [`GpioLeds`] is a [`LedController`] like any other.
 //!
 //! # Layout
-//! - this file: [`GpioConfig`] (pin map and limits), [`GpioBoard`], [`GpioLights`], the core
+//! - this file: [`GpioConfig`] (pin map and limits), [`GpioBoard`], [`GpioLeds`], the core
 //!   thread, the panic hook and the signal watch.
 //! - `pi` (feature `gpio`): `pi::RppalBoard`, the pins through rppal (on/off, or
 //!   rppal's software PWM for levels between).
 //!
 //! # Safety
-//! Every LED goes off: on [`LightController::shutdown`]; when the last handle is dropped
+//! Every LED goes off: on [`LedController::shutdown`]; when the last handle is dropped
 //! (the core thread stops and forces every pin low); when any thread panics (a process-wide
 //! panic hook forces every registered board dark before the previous hook runs); on SIGINT,
 //! SIGTERM and SIGHUP (the pins are forced dark and held dark; the daemon's own handler
@@ -43,10 +43,8 @@ use tokio::sync::{broadcast, watch};
 use tracing::{error, warn};
 
 use super::port::PortSpec;
-use super::serial::{SerialLights, SerialOptions};
-use super::{
-    ControllerInfo, Health, LightController, LightError, LightEvent, Sequence, SequenceRun,
-};
+use super::serial::{SerialLeds, SerialOptions};
+use super::{ControllerInfo, Health, LedController, LedError, LightEvent, Sequence, SequenceRun};
 
 /// Board id reported in the hello (see `rig_proto::board`).
 pub const BOARD_ID: u8 = 3;
@@ -106,8 +104,8 @@ impl Default for GpioConfig {
 
 impl GpioConfig {
     /// Checks the map: 1 to 16 LEDs, BCM 0 to 27, no pin used twice.
-    pub fn check(&self) -> Result<(), LightError> {
-        let bad = |m: String| Err(LightError::InvalidSequence(format!("GPIO pin map: {m}")));
+    pub fn check(&self) -> Result<(), LedError> {
+        let bad = |m: String| Err(LedError::InvalidSequence(format!("GPIO pin map: {m}")));
         if self.leds.is_empty() || self.leds.len() > MAX_LEDS {
             return bad(format!(
                 "{} LEDs; 1 to {MAX_LEDS} are supported",
@@ -214,13 +212,13 @@ impl Drop for Core {
 }
 
 /// A GPIO LED rig: the firmware core on a thread, reached through the serial backend.
-pub struct GpioLights {
+pub struct GpioLeds {
     // Field order: the serial side says goodbye (every LED off) before the core stops.
-    serial: Arc<SerialLights>,
+    serial: Arc<SerialLeds>,
     core: Core,
 }
 
-impl GpioLights {
+impl GpioLeds {
     /// Starts the core over `board` with the limits of `config` (checked) and connects the
     /// serial backend to it. Watches SIGINT, SIGTERM and SIGHUP: on any of them every LED is
     /// forced dark (the daemon's own handlers then shut down).
@@ -228,15 +226,15 @@ impl GpioLights {
         board: B,
         config: &GpioConfig,
         options: SerialOptions,
-    ) -> Result<Arc<GpioLights>, LightError> {
+    ) -> Result<Arc<GpioLeds>, LedError> {
         config.check()?;
         let kill = board.kill_switch();
         register(&kill);
-        let (master, slave) = TTYPort::pair().map_err(|e| LightError::NoPort {
+        let (master, slave) = TTYPort::pair().map_err(|e| LedError::NoPort {
             path: "(pseudo-terminal)".into(),
             reason: e.to_string(),
         })?;
-        let path = slave.name().ok_or_else(|| LightError::NoPort {
+        let path = slave.name().ok_or_else(|| LedError::NoPort {
             path: "(pseudo-terminal)".into(),
             reason: "no name".into(),
         })?;
@@ -249,16 +247,16 @@ impl GpioLights {
                 let kill = kill.clone();
                 move || run_core(board, core_config, master, stop, kill)
             })
-            .map_err(|e| LightError::Disconnected(format!("cannot start the GPIO core: {e}")))?;
+            .map_err(|e| LedError::Disconnected(format!("cannot start the GPIO core: {e}")))?;
         let core = Core {
             stop,
             thread: Some(thread),
             kill: kill.clone(),
             _slave: slave,
         };
-        let serial = SerialLights::open(PortSpec::Path(path.into()), options).await?;
+        let serial = SerialLeds::open(PortSpec::Path(path.into()), options).await?;
         watch_signals(Arc::downgrade(&kill));
-        Ok(Arc::new(GpioLights { serial, core }))
+        Ok(Arc::new(GpioLeds { serial, core }))
     }
 
     /// Forces every LED dark now and keeps it so (what a signal or panic does).
@@ -268,10 +266,10 @@ impl GpioLights {
 
     /// Opens the Raspberry Pi's GPIO pins as `config` maps them.
     #[cfg(feature = "gpio")]
-    pub async fn open(config: &GpioConfig) -> Result<Arc<GpioLights>, LightError> {
+    pub async fn open(config: &GpioConfig) -> Result<Arc<GpioLeds>, LedError> {
         config.check()?;
         let board = pi::RppalBoard::open(config)?;
-        GpioLights::open_with(board, config, SerialOptions::default()).await
+        GpioLeds::open_with(board, config, SerialOptions::default()).await
     }
 }
 
@@ -378,26 +376,26 @@ fn flush(master: &mut TTYPort, pending: &mut Vec<u8>) {
 }
 
 #[async_trait]
-impl LightController for GpioLights {
+impl LedController for GpioLeds {
     fn info(&self) -> Option<ControllerInfo> {
         self.serial.info()
     }
-    async fn hello(&self) -> Result<ControllerInfo, LightError> {
+    async fn hello(&self) -> Result<ControllerInfo, LedError> {
         self.serial.hello().await
     }
-    async fn set_led(&self, led: u8, level: u16) -> Result<(), LightError> {
+    async fn set_led(&self, led: u8, level: u16) -> Result<(), LedError> {
         self.serial.set_led(led, level).await
     }
-    async fn all_off(&self) -> Result<(), LightError> {
+    async fn all_off(&self) -> Result<(), LedError> {
         self.serial.all_off().await
     }
-    async fn load(&self, sequence: &Sequence) -> Result<(), LightError> {
+    async fn load(&self, sequence: &Sequence) -> Result<(), LedError> {
         self.serial.load(sequence).await
     }
-    async fn start(&self) -> Result<SequenceRun, LightError> {
+    async fn start(&self) -> Result<SequenceRun, LedError> {
         self.serial.start().await
     }
-    async fn abort(&self) -> Result<(), LightError> {
+    async fn abort(&self) -> Result<(), LedError> {
         self.serial.abort().await
     }
     fn all_off_now(&self) {
@@ -409,7 +407,7 @@ impl LightController for GpioLights {
     fn health(&self) -> watch::Receiver<Health> {
         self.serial.health()
     }
-    async fn shutdown(&self) -> Result<(), LightError> {
+    async fn shutdown(&self) -> Result<(), LedError> {
         let result = self.serial.shutdown().await;
         self.core.kill.all_dark();
         result

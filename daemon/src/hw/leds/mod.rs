@@ -1,14 +1,14 @@
 //! The LED-controller seam: what the capture sequencer and the HTTP layer ask of any light
-//! controller, held as `Arc<dyn LightController>`, and its serial backend.
+//! controller, held as `Arc<dyn LedController>`, and its serial backend.
 //!
 //! # Layout
-//! - this file: [`LightController`], [`Sequence`], [`SequenceRun`] and [`StepEvent`],
-//!   [`LightEvent`], [`Health`], [`LightError`].
+//! - this file: [`LedController`], [`Sequence`], [`SequenceRun`] and [`StepEvent`],
+//!   [`LightEvent`], [`Health`], [`LedError`].
 //! - [`port`]: serial ports: opening one by path or USB VID:PID, async reads and writes,
 //!   listing.
-//! - [`serial`]: [`serial::SerialLights`], the tokio driver for a `rig-firmware`
+//! - [`serial`]: [`serial::SerialLeds`], the tokio driver for a `rig-firmware`
 //!   controller over USB serial (or the simulated one over a pty).
-//! - [`gpio`]: [`gpio::GpioLights`], LEDs on Raspberry Pi GPIO pins, the firmware core run
+//! - [`gpio`]: [`gpio::GpioLeds`], LEDs on Raspberry Pi GPIO pins, the firmware core run
 //!   on the host (pins through rppal with feature `gpio`; any [`gpio::GpioBoard`] in tests).
 //!
 //! Safety: every backend turns every LED off on shutdown, on errors during a sequence and
@@ -28,33 +28,33 @@ use tokio::sync::{broadcast, mpsc, watch};
 /// A light controller as the rest of the daemon sees it. Calls may come from several
 /// tasks; the backend serialises them.
 #[async_trait]
-pub trait LightController: Send + Sync {
+pub trait LedController: Send + Sync {
     /// What the controller said in the last handshake (`None` before the first).
     fn info(&self) -> Option<ControllerInfo>;
 
     /// Greets the controller again (version checked) and returns what it says.
-    async fn hello(&self) -> Result<ControllerInfo, LightError>;
+    async fn hello(&self) -> Result<ControllerInfo, LedError>;
 
     /// Sets one LED's PWM level (0 = off, 65535 = full) now.
-    async fn set_led(&self, led: u8, level: u16) -> Result<(), LightError>;
+    async fn set_led(&self, led: u8, level: u16) -> Result<(), LedError>;
 
     /// Turns every LED off and ends any running sequence.
-    async fn all_off(&self) -> Result<(), LightError>;
+    async fn all_off(&self) -> Result<(), LedError>;
 
     /// Loads a sequence, replacing the loaded one.
-    async fn load(&self, sequence: &Sequence) -> Result<(), LightError>;
+    async fn load(&self, sequence: &Sequence) -> Result<(), LedError>;
 
     /// Runs the loaded sequence; its step events arrive on the returned [`SequenceRun`].
-    async fn start(&self) -> Result<SequenceRun, LightError>;
+    async fn start(&self) -> Result<SequenceRun, LedError>;
 
     /// Loads and runs `sequence`.
-    async fn run(&self, sequence: &Sequence) -> Result<SequenceRun, LightError> {
+    async fn run(&self, sequence: &Sequence) -> Result<SequenceRun, LedError> {
         self.load(sequence).await?;
         self.start().await
     }
 
     /// Stops a running sequence; every LED off.
-    async fn abort(&self) -> Result<(), LightError>;
+    async fn abort(&self) -> Result<(), LedError>;
 
     /// Queues "every LED off" without waiting, for `Drop` guards that cannot await.
     /// Failures are logged (the controller's watchdog remains the backstop).
@@ -66,8 +66,8 @@ pub trait LightController: Send + Sync {
     /// The link's state, now and as it changes.
     fn health(&self) -> watch::Receiver<Health>;
 
-    /// Every LED off, then closes the link; later calls fail with [`LightError::Closed`].
-    async fn shutdown(&self) -> Result<(), LightError>;
+    /// Every LED off, then closes the link; later calls fail with [`LedError::Closed`].
+    async fn shutdown(&self) -> Result<(), LedError>;
 }
 
 /// A sequence of 1 to 64 steps, checked.
@@ -78,21 +78,21 @@ pub struct Sequence {
 
 impl Sequence {
     /// Checks and wraps `steps`.
-    pub fn new(steps: Vec<Step>) -> Result<Sequence, LightError> {
+    pub fn new(steps: Vec<Step>) -> Result<Sequence, LedError> {
         if steps.is_empty() || steps.len() > MAX_STEPS {
-            return Err(LightError::InvalidSequence(format!(
+            return Err(LedError::InvalidSequence(format!(
                 "{} steps; a sequence has 1 to {MAX_STEPS}",
                 steps.len()
             )));
         }
         for (i, s) in steps.iter().enumerate() {
             if s.exposure_us == 0 {
-                return Err(LightError::InvalidSequence(format!(
+                return Err(LedError::InvalidSequence(format!(
                     "step {i} has no exposure"
                 )));
             }
             if s.trigger_us > s.exposure_us {
-                return Err(LightError::InvalidSequence(format!(
+                return Err(LedError::InvalidSequence(format!(
                     "step {i}: trigger pulse ({} us) longer than the exposure ({} us)",
                     s.trigger_us, s.exposure_us
                 )));
@@ -109,12 +109,12 @@ impl Sequence {
         settle: Duration,
         exposure: Duration,
         trigger: Duration,
-    ) -> Result<Sequence, LightError> {
+    ) -> Result<Sequence, LedError> {
         let us = |d: Duration| u32::try_from(d.as_micros()).unwrap_or(u32::MAX);
         let mut steps = Vec::new();
         for led in leds {
             if led as usize >= MAX_LEDS {
-                return Err(LightError::InvalidSequence(format!("no LED {led}")));
+                return Err(LedError::InvalidSequence(format!("no LED {led}")));
             }
             steps.push(Step::single(
                 led as usize,
@@ -172,7 +172,7 @@ pub enum StepEvent {
 /// (a lost link, lost frames, a silent controller), after which the backend has turned every
 /// LED off. Dropped before its end (a cancelled capture), it turns every LED off.
 pub struct SequenceRun {
-    rx: mpsc::Receiver<Result<StepEvent, LightError>>,
+    rx: mpsc::Receiver<Result<StepEvent, LedError>>,
     steps: u8,
     on_drop: Option<Box<dyn FnOnce() + Send>>,
 }
@@ -198,7 +198,7 @@ impl SequenceRun {
     /// A run fed by `rx`; `on_drop` runs if it is dropped before its last event (for
     /// backends: queue an all-off).
     pub fn new(
-        rx: mpsc::Receiver<Result<StepEvent, LightError>>,
+        rx: mpsc::Receiver<Result<StepEvent, LedError>>,
         steps: u8,
         on_drop: Option<Box<dyn FnOnce() + Send>>,
     ) -> SequenceRun {
@@ -211,7 +211,7 @@ impl SequenceRun {
     }
 
     /// The next event; `None` after the last.
-    pub async fn next(&mut self) -> Option<Result<StepEvent, LightError>> {
+    pub async fn next(&mut self) -> Option<Result<StepEvent, LedError>> {
         let event = self.rx.recv().await;
         if matches!(
             event,
@@ -224,7 +224,7 @@ impl SequenceRun {
     }
 
     /// Waits for the end; all events on success, an error if it did not complete.
-    pub async fn finish(mut self) -> Result<Vec<StepEvent>, LightError> {
+    pub async fn finish(mut self) -> Result<Vec<StepEvent>, LedError> {
         let mut events = Vec::new();
         while let Some(event) = self.next().await {
             let event = event?;
@@ -232,11 +232,11 @@ impl SequenceRun {
             if let StepEvent::Done { outcome, .. } = event {
                 return match outcome {
                     Outcome::Completed => Ok(events),
-                    other => Err(LightError::SequenceEnded(other)),
+                    other => Err(LedError::SequenceEnded(other)),
                 };
             }
         }
-        Err(LightError::Closed)
+        Err(LedError::Closed)
     }
 }
 
@@ -284,7 +284,7 @@ impl Health {
 /// What can go wrong talking to a light controller.
 #[derive(Debug, Clone, thiserror::Error)]
 #[non_exhaustive]
-pub enum LightError {
+pub enum LedError {
     /// The port cannot be opened.
     #[error("cannot open serial port {path}: {reason}")]
     NoPort {

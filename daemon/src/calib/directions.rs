@@ -14,7 +14,7 @@ use super::near::{self, Geometry, Placement, PlacementError, WorldFrame};
 use super::sphere::{self, Sphere, SphereOptions};
 use super::{CalibError, Result, raster};
 
-/// Options of [`calibrate_lights`].
+/// Options of [`calibrate_directions`].
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct LightOptions {
     /// How spheres are found.
@@ -93,7 +93,7 @@ pub struct LightCalibration {
 
 /// Calibrates the light directions from a folder's frames of mirror spheres (the folder's
 /// mask, or `opts.mask`, outlines them; without one they are found in the frames).
-pub fn calibrate_lights(frames: &Frames, opts: &LightOptions) -> Result<LightCalibration> {
+pub fn calibrate_directions(frames: &Frames, opts: &LightOptions) -> Result<LightCalibration> {
     let dark = frames.dark.as_ref();
     let (h, w) = raster::check_frames(&frames.frames, dark)?;
     if frames.names.len() != frames.frames.len() {

@@ -10,7 +10,7 @@ use tokio::time::{Duration, Instant, sleep_until};
 use tracing::{debug, info, warn};
 
 use super::super::port::PortSpec;
-use super::super::{ControllerInfo, Health, LightError, LightEvent};
+use super::super::{ControllerInfo, Health, LedError, LightEvent};
 use super::link::{ActiveRun, Dispatch, Incoming, Link, TransactError};
 use super::{Request, RunEvents, SerialOptions};
 
@@ -113,7 +113,7 @@ impl Actor {
                     let patience = self.run.as_ref().map(|r| r.patience).unwrap_or_default();
                     if let Some(run) = self.run.take() {
                         warn!(?patience, "sequence stalled");
-                        let _ = run.tx.try_send(Err(LightError::Stalled(patience)));
+                        let _ = run.tx.try_send(Err(LedError::Stalled(patience)));
                     }
                     self.all_off_due = true;
                 }
@@ -153,11 +153,11 @@ impl Actor {
     }
 
     /// Sends one command on the live link; a link failure or silence takes the link down.
-    async fn command(&mut self, cmd: Command) -> Result<Event, LightError> {
+    async fn command(&mut self, cmd: Command) -> Result<Event, LedError> {
         let options = self.options.clone();
         let (link, mut dispatch) = self.dispatch();
         let Some(link) = link else {
-            return Err(LightError::Disconnected(self.last_error.clone()));
+            return Err(LedError::Disconnected(self.last_error.clone()));
         };
         let result = link
             .transact(cmd, &options, options.ack_timeout, &mut dispatch)
@@ -171,7 +171,7 @@ impl Actor {
             }
             Err(TransactError::Link(e)) => {
                 self.lose(e.clone());
-                Err(LightError::Disconnected(e))
+                Err(LedError::Disconnected(e))
             }
         }
     }
@@ -185,8 +185,8 @@ impl Actor {
                             *self.info.lock().expect("info") = Some(info);
                             info
                         })
-                        .map_err(LightError::from),
-                    Ok(other) => Err(LightError::Protocol(format!("hello answered by {other:?}"))),
+                        .map_err(LedError::from),
+                    Ok(other) => Err(LedError::Protocol(format!("hello answered by {other:?}"))),
                     Err(e) => Err(e),
                 };
                 let _ = reply.send(result);
@@ -208,7 +208,7 @@ impl Actor {
         }
     }
 
-    async fn load(&mut self, steps: &[Step]) -> Result<(), LightError> {
+    async fn load(&mut self, steps: &[Step]) -> Result<(), LedError> {
         self.loaded.clear();
         self.command(Command::LoadBegin {
             steps: steps.len() as u8,
@@ -221,9 +221,9 @@ impl Actor {
         Ok(())
     }
 
-    async fn start(&mut self) -> Result<RunEvents, LightError> {
+    async fn start(&mut self) -> Result<RunEvents, LedError> {
         if self.loaded.is_empty() {
-            return Err(LightError::Refused {
+            return Err(LedError::Refused {
                 command: "start",
                 reason: rig_proto::Nack::NotLoaded,
             });
@@ -258,9 +258,7 @@ impl Actor {
         }
         warn!(%reason, "LED controller link lost");
         if let Some(run) = self.run.take() {
-            let _ = run
-                .tx
-                .try_send(Err(LightError::Disconnected(reason.clone())));
+            let _ = run.tx.try_send(Err(LedError::Disconnected(reason.clone())));
         }
         self.all_off_due = false;
         self.last_error = reason.clone();
@@ -309,7 +307,7 @@ impl Actor {
             }
         }
         if let Some(run) = self.run.take() {
-            let _ = run.tx.try_send(Err(LightError::Closed));
+            let _ = run.tx.try_send(Err(LedError::Closed));
         }
         self.link = None;
         self.health.send_replace(Health::Closed);

@@ -1,22 +1,22 @@
-//! [`SerialLights`]: a `rig-firmware` LED controller over USB serial (or the simulator's pty).
+//! [`SerialLeds`]: a `rig-firmware` LED controller over USB serial (or the simulator's pty).
 //!
 //! One task owns the port. Commands are sent one at a time, stop-and-wait: a command is
 //! written, its answer awaited for `ack_timeout` and the same frame (same sequence number)
 //! re-sent up to `retries` times, which the controller answers without acting twice. While
 //! waiting the task keeps reading: step events go to the running [`SequenceRun`], trigger
-//! edges and faults to [`LightController::events`]. Idle, it pings every `keepalive` so the
+//! edges and faults to [`LedController::events`]. Idle, it pings every `keepalive` so the
 //! controller's watchdog stays quiet while this process lives.
 //!
 //! Failures: a read or write error, end of file or an unanswered command takes the link
-//! down: the running sequence gets [`LightError::Disconnected`], commands fail at once, and
+//! down: the running sequence gets [`LedError::Disconnected`], commands fail at once, and
 //! the task reopens the port every `reconnect_interval` (by path, or by re-scanning for the
 //! USB ID), greets the controller, checks its version and turns every LED off before the
 //! link counts as up again. A lost or corrupted frame during a sequence aborts it
-//! ([`LightError::LostFrames`]) and turns every LED off. When the last handle is dropped or
-//! [`LightController::shutdown`] is called, every LED goes off before the port closes.
+//! ([`LedError::LostFrames`]) and turns every LED off. When the last handle is dropped or
+//! [`LedController::shutdown`] is called, every LED goes off before the port closes.
 //!
 //! # Layout
-//! - this file: [`SerialLights`], [`SerialOptions`], the requests handles send the task.
+//! - this file: [`SerialLeds`], [`SerialOptions`], the requests handles send the task.
 //! - `link`: one open port: framing, stop-and-wait transactions, the handshake, where
 //!   events that are not answers go.
 //! - `actor`: the task that owns the link: requests, keep-alive, stalls, reconnection.
@@ -33,8 +33,7 @@ use self::actor::Actor;
 use self::link::{Dispatch, Link};
 use super::port::PortSpec;
 use super::{
-    ControllerInfo, Health, LightController, LightError, LightEvent, Sequence, SequenceRun,
-    StepEvent,
+    ControllerInfo, Health, LedController, LedError, LightEvent, Sequence, SequenceRun, StepEvent,
 };
 
 mod actor;
@@ -75,16 +74,16 @@ impl Default for SerialOptions {
 }
 
 pub(super) enum Request {
-    Hello(oneshot::Sender<Result<ControllerInfo, LightError>>),
-    Command(Command, oneshot::Sender<Result<(), LightError>>),
-    Load(Vec<Step>, oneshot::Sender<Result<(), LightError>>),
-    Start(oneshot::Sender<Result<RunEvents, LightError>>),
-    Shutdown(oneshot::Sender<Result<(), LightError>>),
+    Hello(oneshot::Sender<Result<ControllerInfo, LedError>>),
+    Command(Command, oneshot::Sender<Result<(), LedError>>),
+    Load(Vec<Step>, oneshot::Sender<Result<(), LedError>>),
+    Start(oneshot::Sender<Result<RunEvents, LedError>>),
+    Shutdown(oneshot::Sender<Result<(), LedError>>),
 }
 
 /// A started run's events, before the handle arms its drop guard.
 pub(super) struct RunEvents {
-    pub(super) rx: mpsc::Receiver<Result<StepEvent, LightError>>,
+    pub(super) rx: mpsc::Receiver<Result<StepEvent, LedError>>,
     pub(super) steps: u8,
 }
 
@@ -94,8 +93,8 @@ impl RunEvents {
     }
 }
 
-/// A serial LED controller. Cheap to share as `Arc<dyn LightController>`.
-pub struct SerialLights {
+/// A serial LED controller. Cheap to share as `Arc<dyn LedController>`.
+pub struct SerialLeds {
     requests: mpsc::Sender<Request>,
     info: Arc<Mutex<Option<ControllerInfo>>>,
     events: broadcast::Sender<LightEvent>,
@@ -103,15 +102,12 @@ pub struct SerialLights {
     port: String,
 }
 
-impl SerialLights {
+impl SerialLeds {
     /// Opens the port, greets the controller and checks its version, sets the watchdog and
     /// turns every LED off; then keeps the link (reconnecting as needed) until shut down.
     /// Errors name what is wrong: no such port, no controller with that USB ID, something
     /// else on the port, an incompatible protocol version.
-    pub async fn open(
-        spec: PortSpec,
-        options: SerialOptions,
-    ) -> Result<Arc<SerialLights>, LightError> {
+    pub async fn open(spec: PortSpec, options: SerialOptions) -> Result<Arc<SerialLeds>, LedError> {
         let (events, _) = broadcast::channel(256);
         let mut link = Link::open(&spec)?;
         let info = link
@@ -131,7 +127,7 @@ impl SerialLights {
             health_tx,
         );
         tokio::spawn(actor.run(rx));
-        Ok(Arc::new(SerialLights {
+        Ok(Arc::new(SerialLeds {
             requests,
             info: shared_info,
             events,
@@ -147,42 +143,42 @@ impl SerialLights {
 
     async fn ask<T>(
         &self,
-        make: impl FnOnce(oneshot::Sender<Result<T, LightError>>) -> Request,
-    ) -> Result<T, LightError> {
+        make: impl FnOnce(oneshot::Sender<Result<T, LedError>>) -> Request,
+    ) -> Result<T, LedError> {
         let (tx, rx) = oneshot::channel();
         self.requests
             .send(make(tx))
             .await
-            .map_err(|_| LightError::Closed)?;
-        rx.await.map_err(|_| LightError::Closed)?
+            .map_err(|_| LedError::Closed)?;
+        rx.await.map_err(|_| LedError::Closed)?
     }
 }
 
 #[async_trait]
-impl LightController for SerialLights {
+impl LedController for SerialLeds {
     fn info(&self) -> Option<ControllerInfo> {
         *self.info.lock().expect("info")
     }
 
-    async fn hello(&self) -> Result<ControllerInfo, LightError> {
+    async fn hello(&self) -> Result<ControllerInfo, LedError> {
         self.ask(Request::Hello).await
     }
 
-    async fn set_led(&self, led: u8, level: u16) -> Result<(), LightError> {
+    async fn set_led(&self, led: u8, level: u16) -> Result<(), LedError> {
         self.ask(|tx| Request::Command(Command::SetLed { led, level }, tx))
             .await
     }
 
-    async fn all_off(&self) -> Result<(), LightError> {
+    async fn all_off(&self) -> Result<(), LedError> {
         self.ask(|tx| Request::Command(Command::AllOff, tx)).await
     }
 
-    async fn load(&self, sequence: &Sequence) -> Result<(), LightError> {
+    async fn load(&self, sequence: &Sequence) -> Result<(), LedError> {
         let steps = sequence.steps().to_vec();
         self.ask(|tx| Request::Load(steps, tx)).await
     }
 
-    async fn start(&self) -> Result<SequenceRun, LightError> {
+    async fn start(&self) -> Result<SequenceRun, LedError> {
         let rx = self.ask(Request::Start).await?;
         let requests = self.requests.clone();
         Ok(rx.into_run(Box::new(move || {
@@ -192,7 +188,7 @@ impl LightController for SerialLights {
         })))
     }
 
-    async fn abort(&self) -> Result<(), LightError> {
+    async fn abort(&self) -> Result<(), LedError> {
         self.ask(|tx| Request::Command(Command::Abort, tx)).await
     }
 
@@ -214,9 +210,9 @@ impl LightController for SerialLights {
         self.health.clone()
     }
 
-    async fn shutdown(&self) -> Result<(), LightError> {
+    async fn shutdown(&self) -> Result<(), LedError> {
         match self.ask(Request::Shutdown).await {
-            Err(LightError::Closed) => Ok(()),
+            Err(LedError::Closed) => Ok(()),
             other => other,
         }
     }

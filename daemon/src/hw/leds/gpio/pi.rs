@@ -12,7 +12,7 @@ use rig_firmware::{LedOutputs, TriggerInput, TriggerOutput};
 use rppal::gpio::{Gpio, InputPin, OutputPin};
 
 use super::{GpioBoard, GpioConfig, KillSwitch};
-use crate::hw::lights::LightError;
+use crate::hw::leds::LedError;
 
 struct Outputs {
     leds: Vec<OutputPin>,
@@ -75,13 +75,13 @@ pub struct RppalBoard {
 
 impl RppalBoard {
     /// Claims the pins `config` names (outputs dark, the input with its pull-down).
-    pub fn open(config: &GpioConfig) -> Result<RppalBoard, LightError> {
-        let fail = |e: rppal::gpio::Error| LightError::NoPort {
+    pub fn open(config: &GpioConfig) -> Result<RppalBoard, LedError> {
+        let fail = |e: rppal::gpio::Error| LedError::NoPort {
             path: "/dev/gpiomem".into(),
             reason: format!("{e} (is this a Raspberry Pi, and is the user in group gpio?)"),
         };
         let gpio = Gpio::new().map_err(fail)?;
-        let dark = |pin: u8, active_low: bool| -> Result<OutputPin, LightError> {
+        let dark = |pin: u8, active_low: bool| -> Result<OutputPin, LedError> {
             let p = gpio.get(pin).map_err(fail)?;
             Ok(if active_low {
                 p.into_output_high()

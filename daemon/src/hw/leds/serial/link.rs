@@ -11,12 +11,12 @@ use tokio::time::{Instant, sleep_until};
 use tracing::{debug, warn};
 
 use super::super::port::{self, AsyncPort, PortSpec};
-use super::super::{ControllerInfo, LightError, LightEvent, StepEvent};
+use super::super::{ControllerInfo, LedError, LightEvent, StepEvent};
 use super::{SerialOptions, command_name};
 
 /// The running sequence, as the task follows it.
 pub(super) struct ActiveRun {
-    pub(super) tx: mpsc::Sender<Result<StepEvent, LightError>>,
+    pub(super) tx: mpsc::Sender<Result<StepEvent, LedError>>,
     /// No event by then: the sequence stalled.
     pub(super) deadline: Instant,
     /// The allowance between events.
@@ -90,7 +90,7 @@ impl<'a> Dispatch<'a> {
         if let Some(slot) = self.run.as_deref_mut()
             && let Some(run) = slot.take()
         {
-            let _ = run.tx.try_send(Err(LightError::LostFrames(what)));
+            let _ = run.tx.try_send(Err(LedError::LostFrames(what)));
             if let Some(due) = self.all_off_due.as_deref_mut() {
                 *due = true;
             }
@@ -116,7 +116,7 @@ pub(super) struct Link {
 }
 
 impl Link {
-    pub(super) fn open(spec: &PortSpec) -> Result<Link, LightError> {
+    pub(super) fn open(spec: &PortSpec) -> Result<Link, LedError> {
         let path = port::resolve(spec)?;
         let port = AsyncPort::open(&path)?;
         Ok(Link {
@@ -217,7 +217,7 @@ impl Link {
                                     answer.get_or_insert(if hello == wants_hello {
                                         Ok(msg.event)
                                     } else {
-                                        Err(TransactError::Refused(LightError::Protocol(format!(
+                                        Err(TransactError::Refused(LedError::Protocol(format!(
                                             "{name} answered by {:?}",
                                             msg.event
                                         ))))
@@ -225,7 +225,7 @@ impl Link {
                                 }
                                 Event::Nack { of, reason } if of == seq => {
                                     answer.get_or_insert(Err(TransactError::Refused(
-                                        LightError::Refused {
+                                        LedError::Refused {
                                             command: name,
                                             reason,
                                         },
@@ -239,7 +239,7 @@ impl Link {
                                 ours: PROTOCOL,
                                 theirs,
                             };
-                            answer.get_or_insert(Err(TransactError::Refused(LightError::Version(
+                            answer.get_or_insert(Err(TransactError::Refused(LedError::Version(
                                 mismatch,
                             ))));
                         }
@@ -254,7 +254,7 @@ impl Link {
                 }
             }
         }
-        Err(TransactError::Silent(LightError::Timeout {
+        Err(TransactError::Silent(LedError::Timeout {
             command: name,
             tries,
         }))
@@ -265,7 +265,7 @@ impl Link {
         &mut self,
         options: &SerialOptions,
         dispatch: &mut Dispatch<'_>,
-    ) -> Result<ControllerInfo, LightError> {
+    ) -> Result<ControllerInfo, LedError> {
         let hello = Command::Hello { version: PROTOCOL };
         let answer = self
             .transact(hello, options, options.hello_timeout, dispatch)
@@ -273,17 +273,17 @@ impl Link {
         let info = match answer {
             Ok(Event::Hello { info, .. }) => info,
             Ok(other) => {
-                return Err(LightError::Protocol(format!("hello answered by {other:?}")));
+                return Err(LedError::Protocol(format!("hello answered by {other:?}")));
             }
             Err(TransactError::Silent(_)) => {
-                return Err(LightError::WrongDevice {
+                return Err(LedError::WrongDevice {
                     port: self.port.name().into(),
                     timeout: options.hello_timeout * (options.retries + 1),
                     bytes: self.bytes_seen,
                 });
             }
             Err(TransactError::Refused(e)) => return Err(e),
-            Err(TransactError::Link(e)) => return Err(LightError::Disconnected(e)),
+            Err(TransactError::Link(e)) => return Err(LedError::Disconnected(e)),
         };
         version::check(PROTOCOL, info.version)?;
         if let Some(w) = options.watchdog {
@@ -301,18 +301,18 @@ impl Link {
 /// How a transaction failed.
 pub(super) enum TransactError {
     /// Refused (or an incompatible hello): the link is fine.
-    Refused(LightError),
+    Refused(LedError),
     /// No answer after every try: the link is suspect.
-    Silent(LightError),
+    Silent(LedError),
     /// The port failed.
     Link(String),
 }
 
-impl From<TransactError> for LightError {
+impl From<TransactError> for LedError {
     fn from(e: TransactError) -> Self {
         match e {
             TransactError::Refused(e) | TransactError::Silent(e) => e,
-            TransactError::Link(e) => LightError::Disconnected(e),
+            TransactError::Link(e) => LedError::Disconnected(e),
         }
     }
 }
