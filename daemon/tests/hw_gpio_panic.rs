@@ -50,12 +50,12 @@ async fn a_panic_on_another_thread_darkens_the_leds() {
     let lights = GpioLeds::open_with(board.clone(), &GpioConfig::default(), options)
         .await
         .unwrap();
-    lights.set_led(4, 65535).await.unwrap();
+    lights.set_led(rig_proto::Led::new(4), 65535).await.unwrap();
     assert_eq!(board.0.lock().unwrap().0[4], 65535);
     let r = std::thread::spawn(|| panic!("something else broke")).join();
     assert!(r.is_err());
     assert!(board.0.lock().unwrap().0.iter().all(|&l| l == 0));
     // And it stays dark.
-    let _ = lights.set_led(4, 65535).await;
+    let _ = lights.set_led(rig_proto::Led::new(4), 65535).await;
     assert_eq!(board.0.lock().unwrap().0[4], 0);
 }

@@ -8,8 +8,8 @@
 
 use rig_proto::frame::{self, MAX_FRAME};
 use rig_proto::{
-    Command, ControllerInfo, Decoder, DeviceMsg, Event, Fault, HostMsg, MAX_LEDS, MAX_STEPS, Nack,
-    Outcome, PROTOCOL, Version, version,
+    Command, ControllerInfo, Decoder, DeviceMsg, Event, Fault, HostMsg, Led, MAX_LEDS, MAX_STEPS,
+    Nack, Outcome, PROTOCOL, Version, version,
 };
 
 use crate::sequence::{Loaded, Phase, Running};
@@ -233,7 +233,7 @@ impl<B: Board> Controller<B> {
         match cmd {
             Command::Hello { .. } | Command::Ping => Ok(()),
             Command::SetLed { led, level } => {
-                let i = led as usize;
+                let i = led.index();
                 if i >= self.leds() {
                     return Err(Nack::BadLed { led });
                 }
@@ -261,10 +261,10 @@ impl<B: Board> Controller<B> {
             Command::Start => {
                 busy?;
                 let steps = self.loaded.complete().ok_or(Nack::NotLoaded)?;
-                for led in 0..self.leds() {
-                    let limits = &self.config.limits[led];
-                    if !self.thermal.admits(led, limits, steps, now) {
-                        return Err(Nack::Thermal { led: led as u8 });
+                for led in Led::first(self.leds()) {
+                    let limits = &self.config.limits[led.index()];
+                    if !self.thermal.admits(led.index(), limits, steps, now) {
+                        return Err(Nack::Thermal { led });
                     }
                 }
                 Ok(())
@@ -306,7 +306,7 @@ impl<B: Board> Controller<B> {
             if self.running.is_some() {
                 self.all_off(now, Outcome::Fault(fault), out);
             } else if let Fault::OnTime { led } | Fault::Duty { led } = fault {
-                self.set_led(led as usize, 0, now);
+                self.set_led(led.index(), 0, now);
             }
             self.emit(Event::Fault { fault, at_us: now }, out);
         }

@@ -8,7 +8,7 @@
 //! (5 s for 50 % over 10 s) before the duty limit cuts it, unless its on-time limit comes
 //! first. `d = 1000` means no duty limit.
 
-use rig_proto::{Fault, LedLimits, MAX_LEDS, Step};
+use rig_proto::{Fault, Led, LedLimits, MAX_LEDS, Step};
 
 #[derive(Debug, Clone, Copy, Default)]
 struct Heat {
@@ -81,13 +81,13 @@ impl Thermal {
         limits: &[LedLimits; MAX_LEDS],
         leds: usize,
     ) -> Option<Fault> {
-        for (i, (h, l)) in self.leds.iter().zip(limits).enumerate().take(leds) {
+        for (led, (h, l)) in Led::first(leds).zip(self.leds.iter().zip(limits)) {
             let Some(since) = h.on_since else { continue };
             if now_us.saturating_sub(since) >= l.max_on_us as u64 {
-                return Some(Fault::OnTime { led: i as u8 });
+                return Some(Fault::OnTime { led });
             }
             if duty(l) < 1000 && h.bucket >= capacity(l, self.window_us) {
-                return Some(Fault::Duty { led: i as u8 });
+                return Some(Fault::Duty { led });
             }
         }
         None

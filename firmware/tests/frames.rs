@@ -50,7 +50,10 @@ fn an_incompatible_host_is_answered_then_refused() {
     assert_eq!(info.version, PROTOCOL);
     rig.seq = 7;
     assert_eq!(
-        rig.send(Command::SetLed { led: 0, level: 1 }),
+        rig.send(Command::SetLed {
+            led: rig_proto::Led::new(0),
+            level: 1
+        }),
         vec![Event::Nack {
             of: 8,
             reason: Nack::Incompatible
@@ -59,7 +62,10 @@ fn an_incompatible_host_is_answered_then_refused() {
     assert!(rig.lit().is_empty());
     // A compatible hello opens a usable session.
     rig.send(Command::Hello { version: PROTOCOL });
-    rig.ok(Command::SetLed { led: 0, level: 1 });
+    rig.ok(Command::SetLed {
+        led: rig_proto::Led::new(0),
+        level: 1,
+    });
 }
 
 /// COBS-encodes with delimiters by hand (the tests must not trust the encoder under test).
@@ -89,7 +95,13 @@ fn rig_firmware_cobs(data: &[u8], out: &mut [u8]) -> usize {
 #[test]
 fn garbage_and_corrupted_frames_are_reported_and_change_nothing() {
     let mut rig = Rig::new();
-    let mut bad = encoded(1, Command::SetLed { led: 2, level: 500 });
+    let mut bad = encoded(
+        1,
+        Command::SetLed {
+            led: rig_proto::Led::new(2),
+            level: 500,
+        },
+    );
     let mid = bad.len() / 2;
     bad[mid] ^= 0x10;
     rig.raw(&bad);
@@ -110,14 +122,23 @@ fn garbage_and_corrupted_frames_are_reported_and_change_nothing() {
     );
     assert!(rig.lit().is_empty() && rig.log().is_empty());
     // The link recovers at once.
-    rig.ok(Command::SetLed { led: 2, level: 500 });
+    rig.ok(Command::SetLed {
+        led: rig_proto::Led::new(2),
+        level: 500,
+    });
     assert_eq!(rig.lit(), vec![2]);
 }
 
 #[test]
 fn a_frame_split_across_reads_and_glued_to_garbage_still_arrives() {
     let mut rig = Rig::new();
-    let good = encoded(1, Command::SetLed { led: 1, level: 9 });
+    let good = encoded(
+        1,
+        Command::SetLed {
+            led: rig_proto::Led::new(1),
+            level: 9,
+        },
+    );
     let mut stream = vec![0x42, 0x42, 0x42]; // tail of something lost
     stream.extend(&good);
     for chunk in stream.chunks(3) {
@@ -141,7 +162,7 @@ fn a_frame_split_across_reads_and_glued_to_garbage_still_arrives() {
 fn a_retry_is_answered_again_but_not_executed_again() {
     let mut rig = Rig::new();
     rig.ok(Command::LoadBegin { steps: 2 });
-    let step = rig_firmware::rig_proto::Step::single(0, 1, 0, 10, 0);
+    let step = rig_firmware::rig_proto::Step::single(rig_proto::Led::new(0), 1, 0, 10, 0);
     rig.ok(Command::LoadStep { index: 0, step });
     // The host missed the Ack and sends the same frame again: same answer, and the step
     // is not loaded twice (a second execution would be out of order).
@@ -157,7 +178,13 @@ fn a_stale_frame_is_refused() {
     let mut rig = Rig::new();
     rig.seq = 100;
     rig.ok(Command::Ping);
-    rig.send_seq(99, Command::SetLed { led: 0, level: 1 });
+    rig.send_seq(
+        99,
+        Command::SetLed {
+            led: rig_proto::Led::new(0),
+            level: 1,
+        },
+    );
     assert_eq!(
         rig.received.last().unwrap().event,
         Event::Nack {
@@ -172,7 +199,10 @@ fn a_stale_frame_is_refused() {
     rig.ok(Command::Ping);
     rig.ok(Command::Ping);
     assert_eq!(rig.seq, 0);
-    rig.ok(Command::SetLed { led: 0, level: 1 });
+    rig.ok(Command::SetLed {
+        led: rig_proto::Led::new(0),
+        level: 1,
+    });
 }
 
 #[test]
@@ -181,14 +211,19 @@ fn an_led_beyond_the_board_is_refused() {
     config.watchdog_ms = 1000;
     let mut rig = Rig::with_config(config);
     assert_eq!(
-        rig.send(Command::SetLed { led: 8, level: 1 }),
+        rig.send(Command::SetLed {
+            led: rig_proto::Led::new(8),
+            level: 1
+        }),
         vec![Event::Nack {
             of: rig.seq,
-            reason: Nack::BadLed { led: 8 }
+            reason: Nack::BadLed {
+                led: rig_proto::Led::new(8)
+            }
         }]
     );
     rig.ok(Command::LoadBegin { steps: 1 });
-    let step = rig_firmware::rig_proto::Step::single(12, 1, 0, 10, 0);
+    let step = rig_firmware::rig_proto::Step::single(rig_proto::Led::new(12), 1, 0, 10, 0);
     assert_eq!(
         rig.send(Command::LoadStep { index: 0, step }),
         vec![Event::Nack {

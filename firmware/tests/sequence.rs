@@ -12,7 +12,7 @@ const LEVEL: u16 = 40_000;
 
 fn one_by_one() -> Vec<Step> {
     (0..16)
-        .map(|i| Step::single(i, LEVEL, SETTLE, EXPOSURE, TRIGGER))
+        .map(|i| Step::single(i.into(), LEVEL, SETTLE, EXPOSURE, TRIGGER))
         .collect()
 }
 
@@ -102,7 +102,13 @@ fn sixteen_steps_are_timed_by_the_controller() {
 #[test]
 fn a_late_poll_lengthens_a_phase_but_never_shortens_it() {
     let mut rig = Rig::new();
-    rig.load(&[Step::single(0, LEVEL, SETTLE, EXPOSURE, 0)]);
+    rig.load(&[Step::single(
+        rig_proto::Led::new(0),
+        LEVEL,
+        SETTLE,
+        EXPOSURE,
+        0,
+    )]);
     rig.send(Command::Start);
     // The board wakes 300 us late for the exposure start.
     rig.at(T0 + SETTLE as u64 + 300);
@@ -172,7 +178,10 @@ fn commands_that_conflict_with_a_running_sequence_are_refused() {
     rig.load(&one_by_one());
     rig.send(Command::Start);
     for cmd in [
-        Command::SetLed { led: 3, level: 1 },
+        Command::SetLed {
+            led: rig_proto::Led::new(3),
+            level: 1,
+        },
         Command::LoadBegin { steps: 2 },
         Command::Start,
     ] {
@@ -209,8 +218,8 @@ fn bad_sequences_are_refused() {
     }
     rig.ok(Command::LoadBegin { steps: 3 });
     let bad = [
-        Step::single(0, 1, 0, 0, 0),     // no exposure
-        Step::single(0, 1, 0, 100, 101), // pulse longer than the exposure
+        Step::single(rig_proto::Led::new(0), 1, 0, 0, 0), // no exposure
+        Step::single(rig_proto::Led::new(0), 1, 0, 100, 101), // pulse longer than the exposure
     ];
     for step in bad {
         let got = rig.send(Command::LoadStep { index: 0, step });
@@ -224,7 +233,7 @@ fn bad_sequences_are_refused() {
     }
     rig.ok(Command::LoadStep {
         index: 0,
-        step: Step::single(0, 1, 0, 100, 100),
+        step: Step::single(rig_proto::Led::new(0), 1, 0, 100, 100),
     });
     // Out of order: 2 before 1.
     let got = rig.send(Command::LoadStep {
@@ -258,16 +267,18 @@ fn a_sequence_past_a_thermal_limit_is_refused_before_it_starts() {
     let mut rig = Rig::with_limits(limits, 10_000_000);
     // LED 2 stays on through three 40 ms steps: 120 ms continuous > 100 ms.
     let steps = [
-        Step::single(2, 9, 0, 40_000, 0),
-        Step::single(2, 9, 0, 40_000, 0),
-        Step::single(2, 9, 0, 40_000, 0),
+        Step::single(rig_proto::Led::new(2), 9, 0, 40_000, 0),
+        Step::single(rig_proto::Led::new(2), 9, 0, 40_000, 0),
+        Step::single(rig_proto::Led::new(2), 9, 0, 40_000, 0),
     ];
     rig.load(&steps);
     assert_eq!(
         rig.send(Command::Start),
         vec![Event::Nack {
             of: rig.seq,
-            reason: Nack::Thermal { led: 2 }
+            reason: Nack::Thermal {
+                led: rig_proto::Led::new(2)
+            }
         }]
     );
     assert!(rig.lit().is_empty() && rig.log().is_empty());

@@ -83,7 +83,7 @@ fn hello_set_and_panel() {
         (seq, rig_proto::board::SIMULATOR, 16)
     );
     host.ok(Command::SetLed {
-        led: 9,
+        led: rig_proto::Led::new(9),
         level: 1234,
     });
     assert_eq!(sim.lit(), vec![9]);
@@ -100,7 +100,13 @@ fn pulses_carry_step_time_and_levels() {
     let mut host = Host::open(&sim);
     host.ok(Command::LoadBegin { steps: 4 });
     for i in 0..4u8 {
-        let step = Step::single(i as usize * 3, 1000 + i as u16, 1_000, 3_000, 500);
+        let step = Step::single(
+            rig_proto::Led::new(i * 3),
+            1000 + i as u16,
+            1_000,
+            3_000,
+            500,
+        );
         host.ok(Command::LoadStep { index: i, step });
     }
     host.ok(Command::Start);
@@ -144,7 +150,10 @@ fn injected_faults() {
     host.ok(Command::Ping);
     // A corrupted frame from the host is reported and not executed.
     sim.corrupt_inbound();
-    host.send(Command::SetLed { led: 1, level: 1 });
+    host.send(Command::SetLed {
+        led: rig_proto::Led::new(1),
+        level: 1,
+    });
     assert!(
         host.until(S, |e| matches!(
             e,
@@ -173,7 +182,10 @@ fn injected_faults() {
     host.ok(Command::Ping);
     // Dropped bytes from the host: the command is lost (or reported bad), never executed.
     sim.drop_inbound(4);
-    let seq = host.send(Command::SetLed { led: 2, level: 1 });
+    let seq = host.send(Command::SetLed {
+        led: rig_proto::Led::new(2),
+        level: 1,
+    });
     assert_eq!(
         host.until(Duration::from_millis(300), |e| *e == Event::Ack { of: seq }),
         None
@@ -187,7 +199,10 @@ fn a_stall_lets_the_watchdog_fire() {
     config.watchdog_ms = 100;
     let sim = SimController::spawn_with(config).unwrap();
     let mut host = Host::open(&sim);
-    host.ok(Command::SetLed { led: 0, level: 5 });
+    host.ok(Command::SetLed {
+        led: rig_proto::Led::new(0),
+        level: 5,
+    });
     sim.stall(Duration::from_millis(400));
     let t = Instant::now();
     while t.elapsed() < Duration::from_millis(300) {

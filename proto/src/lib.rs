@@ -5,6 +5,7 @@
 //! - [`msg`]: the messages. Host -> controller: [`HostMsg`] (a sequence number and a
 //!   [`Command`]); controller -> host: [`DeviceMsg`] (the controller's own sequence number and
 //!   an [`Event`]).
+//! - [`led`]: [`Led`], an LED's index, the one LED index type of the workspace.
 //! - [`frame`]: postcard body + CRC-32 + COBS, zero-delimited; [`frame::encode`] and the
 //!   resynchronising [`frame::Decoder`].
 //! - [`version`]: [`Version`], the compatibility rule, and reading the version out of a hello
@@ -16,10 +17,12 @@
 #![forbid(unsafe_code)]
 
 pub mod frame;
+pub mod led;
 pub mod msg;
 pub mod version;
 
 pub use frame::{Decoder, FrameError};
+pub use led::{Led, NotAnLed};
 pub use msg::{
     Command, ControllerInfo, DeviceMsg, Event, Fault, FirmwareVersion, HostMsg, LedLimits, Nack,
     Outcome, Step,

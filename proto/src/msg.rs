@@ -6,7 +6,7 @@ use core::fmt;
 
 use serde::{Deserialize, Serialize};
 
-use crate::{MAX_LEDS, Version};
+use crate::{Led, MAX_LEDS, Version};
 
 /// Host -> controller: one command and the host's sequence number for it.
 ///
@@ -33,7 +33,7 @@ pub enum Command {
     /// Sets one LED's PWM level now (0 = off, 65535 = full).
     SetLed {
         /// LED index, `0..leds`.
-        led: u8,
+        led: Led,
         /// PWM level.
         level: u16,
     },
@@ -97,14 +97,14 @@ impl Step {
 
     /// A step lighting one LED at `level`.
     pub const fn single(
-        led: usize,
+        led: Led,
         level: u16,
         settle_us: u32,
         exposure_us: u32,
         trigger_us: u32,
     ) -> Step {
         let mut step = Step::dark(settle_us, exposure_us, trigger_us);
-        step.levels[led] = level;
+        step.levels[led.index()] = level;
         step
     }
 
@@ -244,7 +244,7 @@ pub enum Nack {
     /// No such LED.
     BadLed {
         /// The index given.
-        led: u8,
+        led: Led,
     },
     /// A sequence is running; abort it first.
     Busy,
@@ -263,7 +263,7 @@ pub enum Nack {
     /// The command would break a LED's thermal limit (on-time or duty cycle).
     Thermal {
         /// The LED.
-        led: u8,
+        led: Led,
     },
     /// The watchdog timeout is outside the controller's range.
     BadWatchdog,
@@ -288,12 +288,12 @@ pub enum Fault {
     /// A LED reached its continuous on-time limit: it was cut.
     OnTime {
         /// The LED.
-        led: u8,
+        led: Led,
     },
     /// A LED reached its duty-cycle limit: it was cut.
     Duty {
         /// The LED.
-        led: u8,
+        led: Led,
     },
     /// A frame from the host failed to decode (CRC, COBS, length or contents).
     BadFrame,

@@ -63,7 +63,7 @@ fn host_commands() {
         cmd(
             2,
             Command::SetLed {
-                led: 5,
+                led: rig_proto::Led::new(5),
                 level: 65535,
             },
         ),
@@ -79,7 +79,7 @@ fn host_commands() {
             5,
             Command::LoadStep {
                 index: 3,
-                step: Step::single(3, 40000, 2000, 10000, 500),
+                step: Step::single(rig_proto::Led::new(3), 40000, 2000, 10000, 500),
             },
         ),
         &[
@@ -199,7 +199,9 @@ fn controller_events() {
         ev(
             9,
             Event::Fault {
-                fault: Fault::OnTime { led: 3 },
+                fault: Fault::OnTime {
+                    led: rig_proto::Led::new(3),
+                },
                 at_us: 7,
             },
         ),
@@ -212,13 +214,23 @@ fn nack_reasons_and_faults_by_index() {
     let reasons = [
         (Nack::StaleSeq, &[0x00][..]),
         (Nack::Incompatible, &[0x01]),
-        (Nack::BadLed { led: 16 }, &[0x02, 0x10]),
+        (
+            Nack::BadLed {
+                led: rig_proto::Led::new(16),
+            },
+            &[0x02, 0x10],
+        ),
         (Nack::Busy, &[0x03]),
         (Nack::BadLength, &[0x04]),
         (Nack::OutOfOrder { expected: 0 }, &[0x05, 0x00]),
         (Nack::BadStep, &[0x06]),
         (Nack::NotLoaded, &[0x07]),
-        (Nack::Thermal { led: 1 }, &[0x08, 0x01]),
+        (
+            Nack::Thermal {
+                led: rig_proto::Led::new(1),
+            },
+            &[0x08, 0x01],
+        ),
         (Nack::BadWatchdog, &[0x09]),
     ];
     for (reason, tail) in reasons {
@@ -228,8 +240,18 @@ fn nack_reasons_and_faults_by_index() {
     }
     let faults = [
         (Fault::Watchdog, &[0x00][..]),
-        (Fault::OnTime { led: 2 }, &[0x01, 0x02]),
-        (Fault::Duty { led: 2 }, &[0x02, 0x02]),
+        (
+            Fault::OnTime {
+                led: rig_proto::Led::new(2),
+            },
+            &[0x01, 0x02],
+        ),
+        (
+            Fault::Duty {
+                led: rig_proto::Led::new(2),
+            },
+            &[0x02, 0x02],
+        ),
         (Fault::BadFrame, &[0x03]),
         (Fault::Overcurrent, &[0x04]),
     ];

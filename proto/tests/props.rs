@@ -88,7 +88,7 @@ fn every_bit_of_sample_frames_is_checked() {
         HostMsg {
             seq: 65535,
             cmd: Command::SetLed {
-                led: 15,
+                led: rig_proto::Led::new(15),
                 level: 65535,
             },
         },
@@ -96,7 +96,7 @@ fn every_bit_of_sample_frames_is_checked() {
             seq: 0x1234,
             cmd: Command::LoadStep {
                 index: 63,
-                step: Step::single(0, 1, 0, 1, 0),
+                step: Step::single(rig_proto::Led::new(0), 1, 0, 1, 0),
             },
         },
     ];

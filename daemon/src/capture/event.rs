@@ -33,7 +33,7 @@ pub enum Event {
         total: usize,
         /// The lit LED; none for the dark frame.
         #[serde(default, skip_serializing_if = "Option::is_none")]
-        led: Option<u16>,
+        led: Option<crate::hw::leds::Led>,
     },
     /// A capture was deleted.
     Deleted {

@@ -216,7 +216,7 @@ impl Sequencer for FakeSequencer {
             frames.frame(FrameInfo {
                 index: k + 1,
                 total,
-                led: Some(led),
+                led: rig_proto::Led::try_from(led).ok(),
             });
         }
         let mut versions = BTreeMap::new();

@@ -25,7 +25,9 @@ use rig_diligent::{NormalMap, Stack};
 use crate::calib::mask::{MaskOptions, auto_mask};
 use crate::capture::{BoxError, Captured, FrameInfo, FrameSink, Sequencer};
 use crate::hw::camera::{Camera, CameraSettings, TriggerMode};
-use crate::hw::leds::{LedController, MAX_LEDS, MAX_STEPS, Outcome, Sequence, Step, StepEvent};
+use crate::hw::leds::{
+    Led, LedController, MAX_LEDS, MAX_STEPS, Outcome, Sequence, Step, StepEvent,
+};
 use crate::store::CaptureRequest;
 
 /// Where each LED is, as the solver needs it: from calibration (or, simulated, exact).
@@ -143,11 +145,23 @@ impl RigSequencer {
         }
     }
 
-    fn leds_of(&self, request: &CaptureRequest) -> Vec<u16> {
-        request
-            .lights
-            .clone()
-            .unwrap_or_else(|| (0..self.calibration.leds() as u16).collect())
+    /// The request's LEDs (all of this rig's by default), each one this rig has: the one
+    /// place where the request's numbers become [`Led`]s.
+    fn leds_of(&self, request: &CaptureRequest) -> Result<Vec<Led>, String> {
+        let n = self.calibration.leds().min(MAX_LEDS);
+        let Some(asked) = &request.lights else {
+            return Ok(Led::first(n).collect());
+        };
+        asked
+            .iter()
+            .map(|&l| match Led::try_from(l) {
+                Ok(led) if led.index() < n => Ok(led),
+                _ => Err(format!(
+                    "lights: this rig has LEDs 0 to {}, not {l}",
+                    n.saturating_sub(1)
+                )),
+            })
+            .collect()
     }
 
     /// Checks a frame's id follows the last one's: a gap means a frame was lost, and the
@@ -180,7 +194,7 @@ impl RigSequencer {
     /// One controller-timed sequence, the camera triggered by the controller's line.
     async fn hardware(
         &self,
-        leds: &[u16],
+        leds: &[Led],
         exposure_us: u32,
         sink: &FrameSink,
     ) -> Result<Vec<Array3<f32>>, BoxError> {
@@ -192,7 +206,7 @@ impl RigSequencer {
         )];
         for &led in leds {
             steps.push(Step::single(
-                usize::from(led),
+                led,
                 o.level,
                 us(o.settle),
                 exposure_us,
@@ -262,7 +276,7 @@ impl RigSequencer {
     }
 
     /// Host-timed steps with software triggers, for cameras without a trigger line.
-    async fn software(&self, leds: &[u16], sink: &FrameSink) -> Result<Vec<Array3<f32>>, BoxError> {
+    async fn software(&self, leds: &[Led], sink: &FrameSink) -> Result<Vec<Array3<f32>>, BoxError> {
         let total = leds.len() + 1;
         let mut frames = Vec::with_capacity(total);
         let mut last_id = None;
@@ -270,7 +284,7 @@ impl RigSequencer {
             let led = i.checked_sub(1).map(|k| leds[k]);
             self.lights.all_off().await?;
             if let Some(l) = led {
-                self.lights.set_led(l as u8, self.options.level).await?;
+                self.lights.set_led(l, self.options.level).await?;
             }
             tokio::time::sleep(self.options.settle).await;
             self.camera.software_trigger().await?;
@@ -292,14 +306,7 @@ impl RigSequencer {
 #[async_trait::async_trait]
 impl Sequencer for RigSequencer {
     fn check(&self, request: &CaptureRequest) -> Result<(), String> {
-        let n = self.calibration.leds().min(MAX_LEDS);
-        let leds = self.leds_of(request);
-        if let Some(l) = leds.iter().find(|&&l| usize::from(l) >= n) {
-            return Err(format!(
-                "lights: this rig has LEDs 0 to {}, not {l}",
-                n.saturating_sub(1)
-            ));
-        }
+        let leds = self.leds_of(request)?;
         if leds.len() + 1 > MAX_STEPS {
             return Err(format!(
                 "lights: at most {} LEDs per capture",
@@ -314,7 +321,7 @@ impl Sequencer for RigSequencer {
         request: &CaptureRequest,
         frames: FrameSink,
     ) -> Result<Captured, BoxError> {
-        let leds = self.leds_of(request);
+        let leds = self.leds_of(request)?;
         let exposure_us = request.exposure_us.unwrap_or(self.options.exposure_us);
         let info = self.camera.info();
         let trigger = if info.hardware_trigger {
@@ -361,11 +368,11 @@ impl Sequencer for RigSequencer {
             names: (1..=images.len()).map(|k| format!("{k:03}.png")).collect(),
             lights: leds
                 .iter()
-                .map(|&l| self.calibration.directions[usize::from(l)])
+                .map(|&l| self.calibration.directions[l.index()])
                 .collect(),
             intensities: leds
                 .iter()
-                .map(|&l| self.calibration.intensities[usize::from(l)])
+                .map(|&l| self.calibration.intensities[l.index()])
                 .collect(),
             frames: images,
             mask,
@@ -373,7 +380,7 @@ impl Sequencer for RigSequencer {
             rig: match &self.calibration.rig {
                 None => None,
                 Some(r) if r.camera.size() == (h, w) => {
-                    let idx: Vec<usize> = leds.iter().map(|&l| usize::from(l)).collect();
+                    let idx: Vec<usize> = leds.iter().map(|l| l.index()).collect();
                     Some(r.select(&idx))
                 }
                 Some(r) => {

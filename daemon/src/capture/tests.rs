@@ -108,7 +108,7 @@ async fn captures_run_one_at_a_time_in_order_through_every_state() {
             .collect();
         assert_eq!(frames.len(), 9);
         assert_eq!(frames[0], (0, 9, None));
-        assert_eq!(frames[8], (8, 9, Some(7)));
+        assert_eq!(frames[8], (8, 9, Some(rig_proto::Led::new(7))));
     }
     // FIFO, and each capture's frames come between its capturing and captured events.
     let starts: Vec<&CaptureId> = events

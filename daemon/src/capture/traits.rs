@@ -11,6 +11,7 @@ use rig_solve::SolverKind;
 use tokio::sync::broadcast;
 
 use super::Event;
+use crate::hw::leds::Led;
 use crate::store::{CaptureId, CaptureRequest};
 
 /// Any error, with its causes; the scheduler records its full chain as the failure message.
@@ -131,7 +132,7 @@ pub struct FrameInfo {
     /// Frames in the whole capture, the dark frame included.
     pub total: usize,
     /// The LED that was lit; none for the dark frame.
-    pub led: Option<u16>,
+    pub led: Option<Led>,
 }
 
 /// Where a [`Sequencer`] reports frames: each call becomes an [`Event::Frame`] on the

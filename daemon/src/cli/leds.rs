@@ -16,7 +16,7 @@ use crate::hw::leds::port::{self, PortSpec};
 use crate::hw::leds::serial::{SerialLeds, SerialOptions};
 use tokio::sync::broadcast;
 
-use crate::hw::leds::{LedController, LedError, LightEvent, Sequence, StepEvent};
+use crate::hw::leds::{Led, LedController, LedError, LightEvent, Sequence, StepEvent};
 
 /// The `leds` subcommands.
 #[derive(Debug, clap::Subcommand)]
@@ -28,7 +28,7 @@ pub enum Command {
     /// Light one LED (until Ctrl-C, or for --secs), then turn it off.
     On {
         /// LED index, 0-15.
-        led: u8,
+        led: Led,
         /// PWM level, 0-65535.
         #[arg(long, default_value_t = 65535)]
         level: u16,
@@ -184,7 +184,7 @@ async fn run_on(command: &Command, lights: Arc<dyn LedController>) -> anyhow::Re
 async fn run_sequence(
     lights: &dyn LedController,
     sequence: &Sequence,
-    leds: &[u8],
+    leds: &[Led],
 ) -> anyhow::Result<()> {
     println!(
         "{} steps, {:.1} ms planned; times are the controller's, from the first step",
@@ -313,7 +313,7 @@ fn print_info(info: &ControllerInfo) {
 }
 
 /// `0-15`, `3`, `0,4,8`, `0-3,8`.
-fn parse_leds(text: &str) -> anyhow::Result<Vec<u8>> {
+fn parse_leds(text: &str) -> anyhow::Result<Vec<Led>> {
     let mut leds = Vec::new();
     for part in text.split(',').map(str::trim).filter(|p| !p.is_empty()) {
         let bad =
@@ -325,7 +325,7 @@ fn parse_leds(text: &str) -> anyhow::Result<Vec<u8>> {
                     b.trim().parse().map_err(|_| bad())?,
                 );
                 anyhow::ensure!(a <= b, "range {part} runs backwards");
-                leds.extend(a..=b);
+                leds.extend((a..=b).map(Led::new));
             }
             None => leds.push(part.parse().map_err(|_| bad())?),
         }
@@ -362,8 +362,11 @@ mod tests {
 
     #[test]
     fn led_lists() {
-        assert_eq!(parse_leds("0-3,8").unwrap(), vec![0, 1, 2, 3, 8]);
-        assert_eq!(parse_leds("5").unwrap(), vec![5]);
+        assert_eq!(
+            parse_leds("0-3,8").unwrap(),
+            [0, 1, 2, 3, 8].map(crate::hw::leds::Led::new)
+        );
+        assert_eq!(parse_leds("5").unwrap(), [crate::hw::leds::Led::new(5)]);
         assert!(parse_leds("3-1").is_err());
         assert!(parse_leds("a").is_err());
         assert!(parse_leds("").is_err());

@@ -51,7 +51,7 @@ async fn software_stack(
     cam.software_trigger().await.unwrap();
     let dark = luma(&cam.next_frame(TIMEOUT).await.unwrap().image);
     let mut frames = Vec::new();
-    for led in 0..16u8 {
+    for led in rigd::hw::leds::Led::first(16) {
         lights.set_led(led, 65535).await.unwrap();
         cam.software_trigger().await.unwrap();
         let f = cam.next_frame(TIMEOUT).await;
@@ -73,7 +73,8 @@ async fn hardware_stack(cam: &dyn Camera, lights: &dyn LedController) -> Vec<Arr
     .unwrap();
     cam.start().await.unwrap();
     let ms = Duration::from_millis(1);
-    let seq = Sequence::one_per_led(0..16, 65535, 2 * ms, 40 * ms, ms).unwrap();
+    let seq =
+        Sequence::one_per_led(rigd::hw::leds::Led::first(16), 65535, 2 * ms, 40 * ms, ms).unwrap();
     let run = lights.run(&seq).await.unwrap();
     let mut frames = Vec::new();
     for _ in 0..16 {

@@ -103,11 +103,14 @@ async fn the_core_answers_for_the_pins_and_lights_what_it_is_told() {
     let (lights, board) = open(config, patient()).await;
     let info = lights.info().unwrap();
     assert_eq!((info.board, info.leds), (BOARD_ID, 8));
-    lights.set_led(3, 40_000).await.unwrap();
+    lights
+        .set_led(rig_proto::Led::new(3), 40_000)
+        .await
+        .unwrap();
     assert_eq!(board.lit(), vec![3]);
     assert_eq!(board.0.lock().unwrap().levels[3], 40_000);
     // LEDs past the map are refused by the core.
-    assert!(lights.set_led(8, 1).await.is_err());
+    assert!(lights.set_led(rig_proto::Led::new(8), 1).await.is_err());
     lights.all_off().await.unwrap();
     assert!(board.lit().is_empty());
     // The robot's input pin reaches the events.
@@ -130,7 +133,8 @@ async fn the_core_answers_for_the_pins_and_lights_what_it_is_told() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_sequence_lights_each_led_alone_at_each_trigger_pulse() {
     let (lights, board) = open(GpioConfig::default(), patient()).await;
-    let seq = Sequence::one_per_led(0..16, 30_000, 2 * MS, 5 * MS, MS).unwrap();
+    let seq =
+        Sequence::one_per_led(rigd::hw::leds::Led::first(16), 30_000, 2 * MS, 5 * MS, MS).unwrap();
     let t = Instant::now();
     let events = lights.run(&seq).await.unwrap().finish().await.unwrap();
     let took = t.elapsed();
@@ -157,7 +161,7 @@ async fn the_thermal_limit_turns_a_held_led_off() {
     let (lights, board) = open(config, patient()).await;
     let mut events = lights.events();
     let t = Instant::now();
-    lights.set_led(2, 65535).await.unwrap();
+    lights.set_led(rig_proto::Led::new(2), 65535).await.unwrap();
     eventually(
         "LED 2 off by the on-time limit",
         Duration::from_secs(3),
@@ -174,7 +178,12 @@ async fn the_thermal_limit_turns_a_held_led_off() {
     })
     .await
     .unwrap();
-    assert_eq!(fault, rig_proto::Fault::OnTime { led: 2 });
+    assert_eq!(
+        fault,
+        rig_proto::Fault::OnTime {
+            led: rig_proto::Led::new(2)
+        }
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -186,7 +195,7 @@ async fn the_watchdog_turns_everything_off_when_the_daemon_goes_quiet() {
     };
     let (lights, board) = open(GpioConfig::default(), options).await;
     let t = Instant::now();
-    lights.set_led(5, 65535).await.unwrap();
+    lights.set_led(rig_proto::Led::new(5), 65535).await.unwrap();
     assert_eq!(board.lit(), vec![5]);
     eventually("watchdog", Duration::from_secs(3), || {
         board.lit().is_empty()
@@ -198,18 +207,21 @@ async fn the_watchdog_turns_everything_off_when_the_daemon_goes_quiet() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn dropping_the_last_handle_or_killing_leaves_every_pin_dark() {
     let (lights, board) = open(GpioConfig::default(), patient()).await;
-    lights.set_led(0, 65535).await.unwrap();
-    lights.set_led(15, 65535).await.unwrap();
+    lights.set_led(rig_proto::Led::new(0), 65535).await.unwrap();
+    lights
+        .set_led(rig_proto::Led::new(15), 65535)
+        .await
+        .unwrap();
     assert_eq!(board.lit(), vec![0, 15]);
     drop(lights);
     assert!(board.lit().is_empty(), "dark as soon as the handle is gone");
 
     let (lights, board) = open(GpioConfig::default(), patient()).await;
-    lights.set_led(7, 65535).await.unwrap();
+    lights.set_led(rig_proto::Led::new(7), 65535).await.unwrap();
     lights.kill();
     assert!(board.lit().is_empty());
     // Held dark: the core may still think the LED is on, the pin stays low.
-    let _ = lights.set_led(8, 65535).await;
+    let _ = lights.set_led(rig_proto::Led::new(8), 65535).await;
     assert!(board.lit().is_empty());
 }
 

@@ -20,7 +20,14 @@ async fn open(sim: &SimController, options: SerialOptions) -> Arc<dyn LedControl
 }
 
 fn sixteen(settle: Duration, exposure: Duration, trigger: Duration) -> Sequence {
-    Sequence::one_per_led(0..16, 30_000, settle, exposure, trigger).unwrap()
+    Sequence::one_per_led(
+        rigd::hw::leds::Led::first(16),
+        30_000,
+        settle,
+        exposure,
+        trigger,
+    )
+    .unwrap()
 }
 
 /// The default timing with more patience per answer, for loaded CI machines.
@@ -117,7 +124,7 @@ async fn a_corrupted_command_is_retried_transparently() {
     let mut events = lights.events();
     sim.corrupt_inbound();
     lights
-        .set_led(2, 100)
+        .set_led(rig_proto::Led::new(2), 100)
         .await
         .expect("the retry gets through");
     assert_eq!(sim.lit(), vec![2]);
@@ -135,7 +142,7 @@ async fn a_corrupted_command_is_retried_transparently() {
     // A lost answer is retried too: the controller answers the repeat without acting twice.
     sim.corrupt_outbound();
     lights
-        .set_led(3, 100)
+        .set_led(rig_proto::Led::new(3), 100)
         .await
         .expect("the retry gets the answer");
     assert_eq!(sim.lit(), vec![2, 3]);
@@ -212,7 +219,7 @@ async fn a_disconnect_mid_sequence_is_survived() {
         .await
         .unwrap();
     // Commands fail at once with a clear error.
-    let e = lights.set_led(0, 1).await.unwrap_err();
+    let e = lights.set_led(rig_proto::Led::new(0), 1).await.unwrap_err();
     assert!(e.to_string().contains("disconnected"), "{e}");
     // The controller's watchdog (1 s) turns the LEDs off long before the sequence would end.
     goes_dark(
@@ -255,7 +262,7 @@ async fn the_watchdog_turns_the_leds_off_when_the_host_goes_quiet() {
         ..patient()
     };
     let lights = open(&sim, options).await;
-    lights.set_led(5, 1000).await.unwrap();
+    lights.set_led(rig_proto::Led::new(5), 1000).await.unwrap();
     tokio::time::sleep(Duration::from_millis(2000)).await;
     assert_eq!(sim.lit(), vec![5]);
     lights.shutdown().await.unwrap();
@@ -269,7 +276,7 @@ async fn the_watchdog_turns_the_leds_off_when_the_host_goes_quiet() {
     };
     let lights = open(&sim, options).await;
     let mut events = lights.events();
-    lights.set_led(5, 1000).await.unwrap();
+    lights.set_led(rig_proto::Led::new(5), 1000).await.unwrap();
     assert_eq!(sim.lit(), vec![5]);
     goes_dark(&sim, "watchdog", Duration::from_secs(2)).await;
     let fault = tokio::time::timeout(Duration::from_secs(2), async {
@@ -294,7 +301,7 @@ async fn dropping_the_last_handle_turns_everything_off() {
         ..patient()
     };
     let lights = open(&sim, options).await;
-    lights.set_led(7, 1).await.unwrap();
+    lights.set_led(rig_proto::Led::new(7), 1).await.unwrap();
     drop(lights);
     // Well before the 60 s watchdog.
     goes_dark(&sim, "LEDs off after drop", Duration::from_secs(2)).await;
@@ -316,11 +323,17 @@ async fn trigger_input_edges_and_refusals_reach_the_host() {
     .await
     .unwrap();
     assert!(edge);
-    let e = lights.set_led(16, 1).await.unwrap_err();
+    let e = lights
+        .set_led(rig_proto::Led::new(16), 1)
+        .await
+        .unwrap_err();
     assert!(e.to_string().contains("no LED 16"), "{e}");
-    assert!(Sequence::one_per_led([0], 1, MS, MS, 2 * MS).is_err());
+    assert!(Sequence::one_per_led([rigd::hw::leds::Led::new(0)], 1, MS, MS, 2 * MS).is_err());
     lights.shutdown().await.unwrap();
-    assert!(matches!(lights.set_led(0, 1).await, Err(LedError::Closed)));
+    assert!(matches!(
+        lights.set_led(rig_proto::Led::new(0), 1).await,
+        Err(LedError::Closed)
+    ));
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -342,7 +355,7 @@ async fn a_run_dropped_mid_sequence_and_all_off_now_leave_everything_dark() {
     )
     .await;
     // A guard's Drop calls all_off_now, which cannot wait.
-    lights.set_led(4, 9).await.unwrap();
+    lights.set_led(rig_proto::Led::new(4), 9).await.unwrap();
     lights.all_off_now();
     goes_dark(&sim, "LEDs off after all_off_now", Duration::from_secs(2)).await;
     // And the link is still good.

@@ -26,7 +26,10 @@ pub fn version() -> impl Strategy<Value = Version> {
 pub fn command() -> impl Strategy<Value = Command> {
     prop_oneof![
         version().prop_map(|version| Command::Hello { version }),
-        (any::<u8>(), any::<u16>()).prop_map(|(led, level)| Command::SetLed { led, level }),
+        (any::<u8>(), any::<u16>()).prop_map(|(led, level)| Command::SetLed {
+            led: led.into(),
+            level
+        }),
         Just(Command::AllOff),
         any::<u8>().prop_map(|steps| Command::LoadBegin { steps }),
         (any::<u8>(), step()).prop_map(|(index, step)| Command::LoadStep { index, step }),
@@ -44,8 +47,8 @@ pub fn host_msg() -> impl Strategy<Value = HostMsg> {
 pub fn fault() -> impl Strategy<Value = Fault> {
     prop_oneof![
         Just(Fault::Watchdog),
-        any::<u8>().prop_map(|led| Fault::OnTime { led }),
-        any::<u8>().prop_map(|led| Fault::Duty { led }),
+        any::<u8>().prop_map(|led| Fault::OnTime { led: led.into() }),
+        any::<u8>().prop_map(|led| Fault::Duty { led: led.into() }),
         Just(Fault::BadFrame),
         Just(Fault::Overcurrent),
     ]
@@ -55,13 +58,13 @@ pub fn nack() -> impl Strategy<Value = Nack> {
     prop_oneof![
         Just(Nack::StaleSeq),
         Just(Nack::Incompatible),
-        any::<u8>().prop_map(|led| Nack::BadLed { led }),
+        any::<u8>().prop_map(|led| Nack::BadLed { led: led.into() }),
         Just(Nack::Busy),
         Just(Nack::BadLength),
         any::<u8>().prop_map(|expected| Nack::OutOfOrder { expected }),
         Just(Nack::BadStep),
         Just(Nack::NotLoaded),
-        any::<u8>().prop_map(|led| Nack::Thermal { led }),
+        any::<u8>().prop_map(|led| Nack::Thermal { led: led.into() }),
         Just(Nack::BadWatchdog),
     ]
 }

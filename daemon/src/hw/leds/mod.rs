@@ -22,7 +22,7 @@ pub mod serial;
 use std::time::Duration;
 
 use async_trait::async_trait;
-pub use rig_proto::{ControllerInfo, Fault, MAX_LEDS, MAX_STEPS, Nack, Outcome, Step};
+pub use rig_proto::{ControllerInfo, Fault, Led, MAX_LEDS, MAX_STEPS, Nack, Outcome, Step};
 use tokio::sync::{broadcast, mpsc, watch};
 
 /// A light controller as the rest of the daemon sees it. Calls may come from several
@@ -36,7 +36,7 @@ pub trait LedController: Send + Sync {
     async fn hello(&self) -> Result<ControllerInfo, LedError>;
 
     /// Sets one LED's PWM level (0 = off, 65535 = full) now.
-    async fn set_led(&self, led: u8, level: u16) -> Result<(), LedError>;
+    async fn set_led(&self, led: Led, level: u16) -> Result<(), LedError>;
 
     /// Turns every LED off and ends any running sequence.
     async fn all_off(&self) -> Result<(), LedError>;
@@ -104,7 +104,7 @@ impl Sequence {
     /// One step per LED in `leds`, in order, each LED alone at `level`, with the camera
     /// triggered at the start of each exposure.
     pub fn one_per_led(
-        leds: impl IntoIterator<Item = u8>,
+        leds: impl IntoIterator<Item = Led>,
         level: u16,
         settle: Duration,
         exposure: Duration,
@@ -113,11 +113,11 @@ impl Sequence {
         let us = |d: Duration| u32::try_from(d.as_micros()).unwrap_or(u32::MAX);
         let mut steps = Vec::new();
         for led in leds {
-            if led as usize >= MAX_LEDS {
+            if led.index() >= MAX_LEDS {
                 return Err(LedError::InvalidSequence(format!("no LED {led}")));
             }
             steps.push(Step::single(
-                led as usize,
+                led,
                 level,
                 us(settle),
                 us(exposure),

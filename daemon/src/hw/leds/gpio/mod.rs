@@ -37,7 +37,7 @@ use std::time::{Duration, Instant};
 
 use async_trait::async_trait;
 use rig_firmware::{Board, Config, Controller, DEFAULT_LIMITS, Outbox};
-use rig_proto::{LedLimits, MAX_LEDS};
+use rig_proto::{Led, LedLimits, MAX_LEDS};
 use serialport::{SerialPort, TTYPort};
 use tokio::sync::{broadcast, watch};
 use tracing::{error, warn};
@@ -383,7 +383,7 @@ impl LedController for GpioLeds {
     async fn hello(&self) -> Result<ControllerInfo, LedError> {
         self.serial.hello().await
     }
-    async fn set_led(&self, led: u8, level: u16) -> Result<(), LedError> {
+    async fn set_led(&self, led: Led, level: u16) -> Result<(), LedError> {
         self.serial.set_led(led, level).await
     }
     async fn all_off(&self) -> Result<(), LedError> {

@@ -25,7 +25,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use async_trait::async_trait;
-use rig_proto::{Command, Step};
+use rig_proto::{Command, Led, Step};
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
 use tracing::{info, warn};
 
@@ -164,7 +164,7 @@ impl LedController for SerialLeds {
         self.ask(Request::Hello).await
     }
 
-    async fn set_led(&self, led: u8, level: u16) -> Result<(), LedError> {
+    async fn set_led(&self, led: Led, level: u16) -> Result<(), LedError> {
         self.ask(|tx| Request::Command(Command::SetLed { led, level }, tx))
             .await
     }
