@@ -18,6 +18,7 @@
 //!   `filenames.txt`) and Relight's `.lp` files.
 //! - [`png`]: 16-bit frames, masks and 8-bit normal-map views.
 //! - [`npy`]: float32 H x W x 3 normal maps as `.npy` (C or Fortran order on reading).
+//! - [`light_table`]: [`LightTable`], a direction and an intensity per light (LED).
 //! - [`linalg`]: the workspace's small linear algebra (3 x 3 systems, normal equations).
 //! - [`metrics`]: per-pixel angular error and the summary figures DiLiGenT reports.
 //! - [`rig_model`]: `rig_model.json`, the near-light and camera model a capture carries.
@@ -29,6 +30,7 @@
 
 pub mod error;
 pub mod folder;
+pub mod light_table;
 pub mod lightfile;
 pub mod linalg;
 pub mod metrics;
@@ -42,6 +44,7 @@ pub mod window;
 
 pub use error::Error;
 pub use folder::{read_folder, read_folder_window, write_folder};
+pub use light_table::LightTable;
 pub use metrics::{ErrorStats, angular_error_map};
 pub use rig_model::RigModel;
 pub use stack::{NormalMap, Stack};

@@ -79,10 +79,9 @@ pub struct GroundTruth {
     pub depth: Array2<f32>,
     /// The object's reference point (view centre at its mean height).
     pub target: V3,
-    /// Direction from the target toward each LED.
-    pub directions: Vec<[f32; 3]>,
-    /// Irradiance each LED gives at the target at full level.
-    pub intensities: Vec<[f32; 3]>,
+    /// Direction from the target toward each LED, and the irradiance each gives there at
+    /// full level.
+    pub lights: rig_diligent::LightTable,
     /// The exact rig model of this view: every LED, the orthographic or pinhole camera.
     pub rig_model: rig_diligent::RigModel,
 }
@@ -240,8 +239,7 @@ impl SimCamera {
         let target = target_of(&self.prepared.view, &mask, &depth);
         GroundTruth {
             normals: self.prepared.normals(),
-            directions: self.rig.directions(target),
-            intensities: self.rig.intensities(target),
+            lights: self.rig.table(target),
             rig_model: self.rig.model(&self.prepared.view),
             mask,
             depth,

@@ -7,6 +7,8 @@
 
 use std::path::Path;
 
+use rig_diligent::LightTable;
+
 use crate::dataset::lights::dense96;
 use crate::render::Light;
 use crate::render::math::V3;
@@ -40,10 +42,8 @@ pub enum LightSet {
     Directional {
         /// Name (or file).
         name: String,
-        /// Unit directions toward the lights.
-        directions: Vec<[f32; 3]>,
-        /// RGB intensities.
-        intensities: Vec<[f32; 3]>,
+        /// Unit directions toward the lights and their RGB intensities.
+        lights: LightTable,
     },
 }
 
@@ -61,8 +61,10 @@ impl LightSet {
                     .collect();
                 return Ok(LightSet::Directional {
                     name: "dense96".into(),
-                    directions,
-                    intensities,
+                    lights: LightTable {
+                        directions,
+                        intensities,
+                    },
                 });
             }
             _ => {}
@@ -112,8 +114,10 @@ impl LightSet {
             .collect::<Result<_, _>>()?;
         Ok(LightSet::Directional {
             name: spec.into(),
-            directions,
-            intensities,
+            lights: LightTable {
+                directions,
+                intensities,
+            },
         })
     }
 
@@ -121,7 +125,7 @@ impl LightSet {
     pub fn len(&self) -> usize {
         match self {
             LightSet::Rig(r) => r.len(),
-            LightSet::Directional { directions, .. } => directions.len(),
+            LightSet::Directional { lights, .. } => lights.len(),
         }
     }
 
@@ -134,23 +138,17 @@ impl LightSet {
     pub fn light(&self, i: usize) -> Light {
         match self {
             LightSet::Rig(r) => r.light(i, 1.0),
-            LightSet::Directional {
-                directions,
-                intensities,
-                ..
-            } => Light::directional(directions[i], intensities[i]),
+            LightSet::Directional { lights, .. } => {
+                Light::directional(lights.directions[i], lights.intensities[i])
+            }
         }
     }
 
     /// Directions and intensities as seen from `target` (for the light files).
-    pub fn nominal(&self, target: V3) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
+    pub fn nominal(&self, target: V3) -> LightTable {
         match self {
-            LightSet::Rig(r) => (r.directions(target), r.intensities(target)),
-            LightSet::Directional {
-                directions,
-                intensities,
-                ..
-            } => (directions.clone(), intensities.clone()),
+            LightSet::Rig(r) => r.table(target),
+            LightSet::Directional { lights, .. } => lights.clone(),
         }
     }
 
@@ -176,7 +174,7 @@ mod tests {
         let p = dir.path().join("light_directions.txt");
         std::fs::write(&p, "0 0 2\n0.5 0 0.8\n").unwrap();
         let s = LightSet::load(p.to_str().unwrap()).unwrap();
-        assert_eq!(s.nominal(V3::ZERO).0[0], [0.0, 0.0, 1.0]);
+        assert_eq!(s.nominal(V3::ZERO).directions[0], [0.0, 0.0, 1.0]);
         std::fs::write(dir.path().join("light_intensities.txt"), "1 1 1\n").unwrap();
         assert!(matches!(
             LightSet::load(p.to_str().unwrap()),

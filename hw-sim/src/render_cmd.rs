@@ -20,7 +20,7 @@
 use std::path::Path;
 
 use ndarray::{Array2, Array3};
-use rig_diligent::Stack;
+use rig_diligent::{LightTable, Stack};
 use serde::Serialize;
 
 use crate::lightset::LightSet;
@@ -150,7 +150,10 @@ pub fn render(job: &RenderJob) -> RenderOutput {
     let (mask, depth, normals) = (prepared.mask(), prepared.depth(), prepared.normals());
     let defects = defect_truth(&job.world.scene, &prepared);
     let target = target_of(&view, &mask, &depth);
-    let (lights, intensities) = job.lights.nominal(target);
+    let LightTable {
+        directions: lights,
+        intensities,
+    } = job.lights.nominal(target);
     let frames: Vec<Array3<f32>> = (0..job.lights.len())
         .map(|i| {
             let irr = prepared.shade(&job.lights.light(i)) + &ambient;

@@ -279,6 +279,15 @@ impl Rig {
         }
     }
 
+    /// [`Rig::directions`] and [`Rig::intensities`] at `target`: the light table of an
+    /// object there.
+    pub fn table(&self, target: V3) -> rig_diligent::LightTable {
+        rig_diligent::LightTable {
+            directions: self.directions(target),
+            intensities: self.intensities(target),
+        }
+    }
+
     /// Unit direction from `target` toward each LED (what `light_directions.txt` holds for
     /// an object at `target`).
     pub fn directions(&self, target: V3) -> Vec<[f32; 3]> {

@@ -161,10 +161,10 @@ fn frame_noise_matches_the_sensor_model() {
 fn ground_truth_matches_the_rig() {
     let (cam, _) = camera("lambertian-sphere", Sensor::ideal(), 64);
     let gt = cam.ground_truth();
-    assert_eq!(gt.directions.len(), 16);
+    assert_eq!(gt.lights.directions.len(), 16);
     assert!(gt.mask.iter().filter(|&&m| m).count() > 1500);
     assert!(gt.target.z > 20.0 && gt.target.z < 50.0, "{:?}", gt.target);
-    let d = gt.directions[0];
+    let d = gt.lights.directions[0];
     // LED 0 sits at +x, 78 mm up; the target is the sphere's mean height.
     let expect = rig_sim::render::math::v3(65.0, 0.0, 78.0 - gt.target.z).normalize();
     assert!(

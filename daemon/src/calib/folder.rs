@@ -5,10 +5,7 @@
 use std::path::Path;
 
 use anyhow::{Context as _, bail};
-use rig_diligent::lightfile;
-
-/// Unit directions and RGB intensities, one of each per LED.
-pub type LightTable = (Vec<[f32; 3]>, Vec<[f32; 3]>);
+use rig_diligent::{LightTable, lightfile};
 
 /// The rig model of a calibration folder (`rig_model.json` with one light per LED, in LED
 /// order), if it has one beside the light files.
@@ -91,7 +88,10 @@ pub fn load_calibration(path: &Path, leds: usize) -> anyhow::Result<LightTable> 
             k + 1
         );
     }
-    Ok((out, ints))
+    Ok(LightTable {
+        directions: out,
+        intensities: ints,
+    })
 }
 
 #[cfg(test)]
@@ -112,9 +112,9 @@ mod tests {
             &[[1.0, 0.9, 0.8], [1.1, 1.0, 1.0]],
         )
         .unwrap();
-        let (dirs, ints) = load_calibration(d, 2).unwrap();
-        assert_eq!(dirs[0], [0.0, 0.0, 1.0]);
-        assert_eq!(ints[1], [1.1, 1.0, 1.0]);
+        let t = load_calibration(d, 2).unwrap();
+        assert_eq!(t.directions[0], [0.0, 0.0, 1.0]);
+        assert_eq!(t.intensities[1], [1.1, 1.0, 1.0]);
         let e = load_calibration(d, 16).unwrap_err().to_string();
         assert!(
             e.contains("2 light directions") && e.contains("16 LEDs"),
@@ -122,14 +122,14 @@ mod tests {
         );
 
         // A bare DiLiGenT file: equal intensities.
-        let (_, ints) = load_calibration(&d.join("light_directions.txt"), 0).unwrap();
-        assert_eq!(ints, vec![[1.0; 3]; 2]);
+        let t = load_calibration(&d.join("light_directions.txt"), 0).unwrap();
+        assert_eq!(t.intensities, vec![[1.0; 3]; 2]);
 
         // Relight's .lp.
         let lp = d.join("rig.lp");
         std::fs::write(&lp, "2\n001.png 0 0 1\n002.png 0 0.6 0.8\n").unwrap();
-        let (dirs, _) = load_calibration(&lp, 2).unwrap();
-        assert!((dirs[1][1] - 0.6).abs() < 1e-6);
+        let t = load_calibration(&lp, 2).unwrap();
+        assert!((t.directions[1][1] - 0.6).abs() < 1e-6);
 
         // A light behind the object.
         std::fs::write(d.join("bad.txt"), "0 0 1\n0 0 -1\n").unwrap();

@@ -20,7 +20,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use ndarray::{Array2, Array3};
-use rig_diligent::{NormalMap, Stack};
+use rig_diligent::{LightTable, NormalMap, Stack};
 
 use crate::calib::mask::{MaskOptions, auto_mask};
 use crate::capture::{BoxError, Captured, FrameInfo, FrameSink, Sequencer};
@@ -33,10 +33,8 @@ use crate::store::CaptureRequest;
 /// Where each LED is, as the solver needs it: from calibration (or, simulated, exact).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Calibration {
-    /// Unit direction toward each LED, by LED number.
-    pub directions: Vec<[f32; 3]>,
-    /// Relative RGB intensity of each LED.
-    pub intensities: Vec<[f32; 3]>,
+    /// Direction toward each LED and its relative RGB intensity, by LED number.
+    pub lights: LightTable,
     /// The object mask; none: found in each capture from its frames ([`auto_mask`]).
     pub mask: Option<Array2<bool>>,
     /// The rig model with one light per LED, by LED number (`rig_model.json`); each
@@ -47,7 +45,7 @@ pub struct Calibration {
 impl Calibration {
     /// LEDs it knows.
     pub fn leds(&self) -> usize {
-        self.directions.len().min(self.intensities.len())
+        self.lights.len()
     }
 }
 
@@ -368,11 +366,11 @@ impl Sequencer for RigSequencer {
             names: (1..=images.len()).map(|k| format!("{k:03}.png")).collect(),
             lights: leds
                 .iter()
-                .map(|&l| self.calibration.directions[l.index()])
+                .map(|&l| self.calibration.lights.directions[l.index()])
                 .collect(),
             intensities: leds
                 .iter()
-                .map(|&l| self.calibration.intensities[l.index()])
+                .map(|&l| self.calibration.lights.intensities[l.index()])
                 .collect(),
             frames: images,
             mask,

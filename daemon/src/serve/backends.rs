@@ -261,13 +261,12 @@ async fn simulated(config: &Config, solvers: SolverSet) -> anyhow::Result<Backen
     let lights = open_serial(&PortSpec::Path(controller.path().into()), &port).await?;
     let mut calibration = sim::calibration_of(&truth);
     if let Some(path) = &config.calibration {
-        let (d, i) = load_calibration(path, calibration.leds())?;
+        let table = load_calibration(path, calibration.leds())?;
         warnings.push(format!(
             "simulated rig with the light calibration {} instead of its exact lights",
             path.display()
         ));
-        calibration.directions = d;
-        calibration.intensities = i;
+        calibration.lights = table;
         // A light calibration replaces the exact lights, the near-light model included.
         calibration.rig = None;
     }
@@ -353,7 +352,7 @@ async fn hardware(
         LedsSpec::Sim => unreachable!("handled by backends()"),
     };
     let leds = lights.info().map_or(0, |i| usize::from(i.leds));
-    let (directions, intensities) = load_calibration(cal_path, leds)?;
+    let table = load_calibration(cal_path, leds)?;
     let rig = load_rig_model(cal_path, leds)?;
     let camera = match open_camera(camera).await {
         Ok(c) => c,
@@ -369,8 +368,7 @@ async fn hardware(
             lights,
             camera,
             calibration: Calibration {
-                directions,
-                intensities,
+                lights: table,
                 mask,
                 rig,
             },

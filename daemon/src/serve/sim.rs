@@ -33,8 +33,7 @@ pub struct SimRig {
 /// The exact calibration of a simulated camera.
 pub fn calibration_of(truth: &GroundTruth) -> Calibration {
     Calibration {
-        directions: truth.directions.clone(),
-        intensities: truth.intensities.clone(),
+        lights: truth.lights.clone(),
         mask: Some(truth.mask.clone()),
         rig: Some(truth.rig_model.clone()),
     }

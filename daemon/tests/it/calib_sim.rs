@@ -510,7 +510,9 @@ fn command_line_writes_a_calibration_folder() {
         assert!((a[0] / b[0] - 1.0).abs() < 0.03, "{a:?} vs {b:?}");
     }
     // What the daemon reads from it.
-    let (d, _) = rigd::calib::folder::load_calibration(&out, 16).unwrap();
+    let d = rigd::calib::folder::load_calibration(&out, 16)
+        .unwrap()
+        .directions;
     assert_eq!(d.len(), 16);
     assert!(
         rigd::calib::folder::load_rig_model(&out, 16)

@@ -59,7 +59,7 @@ fn assert_frames_match(rig: &SimRig, leds: &[u16], stack: &rig_diligent::Stack) 
         }
         assert_eq!(
             stack.lights[k],
-            rig.calibration.directions[usize::from(led)]
+            rig.calibration.lights.directions[usize::from(led)]
         );
     }
 }

@@ -88,8 +88,14 @@ async fn hardware_stack(cam: &dyn Camera, lights: &dyn LedController) -> Vec<Arr
 /// Lambertian least squares on dark-subtracted, intensity-normalised luma.
 fn least_squares(dark: &Array2<f32>, frames: &[Array2<f32>], gt: &GroundTruth) -> Array3<f32> {
     let (h, w) = dark.dim();
-    let l: Vec<[f64; 3]> = gt.directions.iter().map(|d| d.map(f64::from)).collect();
+    let l: Vec<[f64; 3]> = gt
+        .lights
+        .directions
+        .iter()
+        .map(|d| d.map(f64::from))
+        .collect();
     let e: Vec<f64> = gt
+        .lights
         .intensities
         .iter()
         .map(|i| f64::from(0.299 * i[0] + 0.587 * i[1] + 0.114 * i[2]))
