@@ -226,14 +226,13 @@ impl Reconstructor for SolverSet {
         solver: Option<SolverKind>,
         cancelled: &dyn Fn() -> bool,
     ) -> Result<Reconstruction, BoxError> {
-        let s = match solver {
-            None => &self.solvers[0],
-            Some(kind) => self
-                .solvers
-                .iter()
-                .find(|s| s.kind() == kind)
-                .ok_or_else(|| self.check_solver(solver).unwrap_err())?,
-        };
+        self.check_solver(solver)?;
+        let kind = solver.unwrap_or_else(|| self.solvers[0].kind());
+        let s = self
+            .solvers
+            .iter()
+            .find(|s| s.kind() == kind)
+            .ok_or("check_solver lets only offered solvers through")?;
         let started = Instant::now();
         let options = nearfield::Options::default();
         let (rec, computed) = match &self.remote {
