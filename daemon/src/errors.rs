@@ -1,7 +1,32 @@
-//! An error and its causes as one line, for logs, `meta.json` failures and the command
-//! line. A leaf: the scheduler, the HTTP layer and `main` all use it.
+//! An error and its causes as one line ([`chain`]), for logs, `meta.json` failures and the
+//! command line, and [`ReadFileError`], a file that a setting names and that could not be
+//! read. A leaf: the scheduler, the HTTP layer and `main` all use it.
 
 use std::error::Error;
+use std::path::{Path, PathBuf};
+
+/// A file named by a setting (`what`) that could not be read.
+#[derive(Debug, thiserror::Error)]
+#[error("{what} {}: {source}", path.display())]
+pub struct ReadFileError {
+    /// The setting, as people know it (`remote token_file`).
+    pub what: &'static str,
+    /// The file.
+    pub path: PathBuf,
+    /// The operating system's error.
+    pub source: std::io::Error,
+}
+
+impl ReadFileError {
+    /// `path`, named by `what`, gave `source`.
+    pub fn new(what: &'static str, path: &Path, source: std::io::Error) -> ReadFileError {
+        ReadFileError {
+            what,
+            path: path.into(),
+            source,
+        }
+    }
+}
 
 /// `outer: inner: ...`, each cause once. Many errors (ours, `rig_diligent`'s, tract's) put
 /// their source's text in their own message *and* return it from `source()`, so a cause

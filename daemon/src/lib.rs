@@ -6,6 +6,8 @@
 //!   outside this module knows which hardware is attached.
 //! - [`capture`]: the capture scheduler (one rig, a bounded queue, a worker pool for
 //!   reconstructions) and its seams, the `Sequencer` and `Reconstructor` traits.
+//! - [`record`]: what a capture is (request, trigger, state, failure), a leaf that
+//!   [`store`] persists and [`capture`] moves along.
 //! - [`store`]: capture folders on disk and their SQLite catalogue.
 //! - [`robot`]: the TCP line protocol that robot controllers speak.
 //! - [`calib`]: calibration: light directions (mirror spheres), intensities (white target),
@@ -33,6 +35,7 @@ pub mod http;
 pub mod hw;
 pub mod infer;
 pub mod prometheus;
+pub mod record;
 pub mod robot;
 pub mod serve;
 pub mod store;

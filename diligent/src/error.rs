@@ -40,6 +40,15 @@ pub enum Error {
         /// What was wrong.
         message: String,
     },
+    /// A file reads but what it says is unusable (a light behind the object, counts that
+    /// disagree).
+    #[error("{path}: {message}")]
+    Invalid {
+        /// The file (or folder).
+        path: PathBuf,
+        /// What was wrong.
+        message: String,
+    },
     /// The parts of a stack do not fit together (counts, sizes, values).
     #[error("inconsistent stack: {0}")]
     Inconsistent(String),

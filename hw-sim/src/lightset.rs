@@ -2,8 +2,8 @@
 //!
 //! Named sets: `rig16` (the built-in 16-LED rig, [`crate::rig::Rig::rig16`]) and `dense96`
 //! (96 directional lights on a DiLiGenT-like 12 x 8 grid, intensities 1 +- 20 %). Files:
-//! `*.toml` is a rig; `*.lp` a Relight light file; anything else a `light_directions.txt`,
-//! with `light_intensities.txt` beside it if there is one.
+//! `*.toml` is a rig; anything else a light table as [`LightTable::read`] reads it (a
+//! DiLiGenT folder with its intensities, a Relight `.lp`, a bare `light_directions.txt`).
 
 use std::path::Path;
 
@@ -28,9 +28,6 @@ pub enum LightsError {
     /// Neither a name nor a file.
     #[error("no light set {0:?} (named: rig16, dense96) and no such file")]
     Unknown(String),
-    /// Counts disagree or values are unusable.
-    #[error("{0}")]
-    Invalid(String),
 }
 
 /// A set of lights.
@@ -73,51 +70,12 @@ impl LightSet {
         if !path.exists() {
             return Err(LightsError::Unknown(spec.into()));
         }
-        let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
-        if ext == "toml" {
+        if path.extension().is_some_and(|e| e == "toml") {
             return Ok(LightSet::Rig(Rig::load(path)?));
         }
-        let directions: Vec<[f32; 3]> = if ext == "lp" {
-            rig_diligent::lightfile::read_lp(path)?
-                .into_iter()
-                .map(|e| e.direction)
-                .collect()
-        } else {
-            rig_diligent::lightfile::read_triples(path)?
-        };
-        let beside = path.with_file_name("light_intensities.txt");
-        let intensities = if ext != "lp" && beside.exists() && beside != path {
-            rig_diligent::lightfile::read_triples(&beside)?
-        } else {
-            vec![[1.0; 3]; directions.len()]
-        };
-        if intensities.len() != directions.len() || directions.is_empty() {
-            return Err(LightsError::Invalid(format!(
-                "{}: {} directions and {} intensities",
-                spec,
-                directions.len(),
-                intensities.len()
-            )));
-        }
-        let directions = directions
-            .into_iter()
-            .map(|d| {
-                let v = V3::from_array(d);
-                if v.length() < 1e-6 {
-                    Err(LightsError::Invalid(format!(
-                        "{spec}: a zero light direction"
-                    )))
-                } else {
-                    Ok(v.normalize().to_array())
-                }
-            })
-            .collect::<Result<_, _>>()?;
         Ok(LightSet::Directional {
             name: spec.into(),
-            lights: LightTable {
-                directions,
-                intensities,
-            },
+            lights: LightTable::read(path)?,
         })
     }
 
@@ -177,15 +135,20 @@ mod tests {
         assert_eq!(s.nominal(V3::ZERO).directions[0], [0.0, 0.0, 1.0]);
         std::fs::write(dir.path().join("light_intensities.txt"), "1 1 1\n").unwrap();
         assert!(matches!(
-            LightSet::load(p.to_str().unwrap()),
-            Err(LightsError::Invalid(_))
+            LightSet::load(dir.path().to_str().unwrap()),
+            Err(LightsError::File(rig_diligent::Error::Invalid { .. }))
         ));
         assert!(matches!(
             LightSet::load("nope"),
             Err(LightsError::Unknown(_))
         ));
-        // The real DiLiGenT layout loads too.
-        let ball = rig_diligent::require_data!("diligent-ball").join("light_directions.txt");
-        assert_eq!(LightSet::load(ball.to_str().unwrap()).unwrap().len(), 96);
+        // The real DiLiGenT layout loads too, with its intensities from the folder.
+        let ball = rig_diligent::require_data!("diligent-ball");
+        let s = LightSet::load(ball.to_str().unwrap()).unwrap();
+        let LightSet::Directional { lights, .. } = &s else {
+            panic!("{s:?}")
+        };
+        assert_eq!(lights.len(), 96);
+        assert_ne!(lights.intensities[0], [1.0; 3]);
     }
 }

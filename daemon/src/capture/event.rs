@@ -2,7 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::store::{CaptureId, CaptureState, Failure, Timestamp};
+use crate::record::{CaptureState, Failure};
+use crate::store::{CaptureId, Timestamp};
 
 /// One thing that happened. Serialised as JSON with a `type` field:
 /// `{"type":"state","id":"...","state":"captured","at":"2026-12-14T10:15:30.123Z"}`,

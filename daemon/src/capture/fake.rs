@@ -14,7 +14,7 @@ use rig_solve::SolverKind;
 use tokio::sync::Semaphore;
 
 use super::{BoxError, Captured, FrameInfo, FrameSink, Reconstruction, Reconstructor, Sequencer};
-use crate::store::CaptureRequest;
+use crate::record::{CaptureRequest, InvalidRequest};
 
 /// A simulated rig in virtual time: `leds` lights on a cone 30 degrees around the view
 /// axis, a Lambertian sphere filling most of an `h` x `w` frame, ambient light 0.01 (so the
@@ -145,15 +145,15 @@ pub fn sphere(h: usize, w: usize) -> (NormalMap, Array2<bool>) {
 
 #[async_trait::async_trait]
 impl Sequencer for FakeSequencer {
-    fn check(&self, request: &CaptureRequest) -> Result<(), String> {
+    fn check(&self, request: &CaptureRequest) -> Result<(), InvalidRequest> {
         if let Some(l) = request
             .lights
             .as_ref()
             .and_then(|l| l.iter().find(|&&l| usize::from(l) >= self.leds))
         {
-            return Err(format!(
-                "lights: this rig has LEDs 0 to {}, not {l}",
-                self.leds - 1
+            return Err(InvalidRequest::new(
+                "lights",
+                format!("lights: this rig has LEDs 0 to {}, not {l}", self.leds - 1),
             ));
         }
         Ok(())

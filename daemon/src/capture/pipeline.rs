@@ -14,9 +14,8 @@ use super::panic::panic_message;
 use super::shared::Shared;
 use super::traits::{BoxError, Captured};
 use crate::errors::chain as error_chain;
-use crate::store::{
-    CaptureMeta, CaptureState, Failure, FailureKind, GroundTruthError, Quality, Timestamp,
-};
+use crate::record::{CaptureState, Failure, FailureKind};
+use crate::store::{CaptureMeta, GroundTruthError, Quality, Timestamp};
 
 /// Checks what the sequencer returned before it is stored.
 pub(super) fn check_stack(c: &mut Captured) -> Result<(), String> {

@@ -139,7 +139,8 @@ mod tests {
     use super::*;
     use crate::capture::fake::{FakeReconstructor, FakeSequencer};
     use crate::capture::{Event, SchedulerOptions};
-    use crate::store::{CaptureRequest, CaptureState, Store, Trigger};
+    use crate::record::{CaptureRequest, CaptureState, Trigger};
+    use crate::store::Store;
 
     const DAY_MS: i64 = 86_400_000;
 

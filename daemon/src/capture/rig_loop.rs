@@ -11,7 +11,8 @@ use super::pipeline;
 use super::shared::{Job, Shared};
 use super::traits::{BoxError, Captured, FrameSink};
 use crate::errors::chain as error_chain;
-use crate::store::{CaptureState, Failure, FailureKind, Timestamp};
+use crate::record::{CaptureState, Failure, FailureKind};
+use crate::store::Timestamp;
 
 /// The scheduler's task: takes one job at a time to the rig.
 pub(super) async fn run(sh: Arc<Shared>) {

@@ -17,7 +17,8 @@ use super::status::{RigStatus, StorageStatus};
 use super::ticket::{CancelError, Progress, ReconstructError, SubmitError, Ticket};
 use super::traits::{Reconstruction, Reconstructor, Sequencer};
 use crate::errors::chain as error_chain;
-use crate::store::{self, CaptureId, CaptureRequest, Failure, FailureKind, Store, Trigger};
+use crate::record::{CaptureRequest, Failure, FailureKind, Trigger};
+use crate::store::{self, CaptureId, Store};
 
 /// An upload's place among [`SchedulerOptions::upload_slots`], held until its response is
 /// made ([`Scheduler::admit_upload`]).
@@ -100,7 +101,7 @@ impl Scheduler {
         let sh = &self.shared;
         sh.reconstructor()
             .check_solver(solver)
-            .map_err(ReconstructError::Invalid)?;
+            .map_err(|e| ReconstructError::Invalid(e.message))?;
         stack
             .validate()
             .map_err(|e| ReconstructError::Invalid(e.to_string()))?;
@@ -148,10 +149,8 @@ impl Scheduler {
         trigger: Trigger,
     ) -> Result<Ticket, SubmitError> {
         let sh = &self.shared;
-        request.validate().map_err(SubmitError::Invalid)?;
-        sh.sequencer()
-            .check(&request)
-            .map_err(SubmitError::Invalid)?;
+        request.validate()?;
+        sh.sequencer().check(&request)?;
         // Before any LED fires or the robot moves on: a full disk fails here, not later.
         let storage = self.storage();
         if !storage.ok {
@@ -160,9 +159,7 @@ impl Scheduler {
                 reserve: storage.reserve_bytes,
             });
         }
-        sh.reconstructor()
-            .check_solver(request.solver)
-            .map_err(SubmitError::Invalid)?;
+        sh.reconstructor().check_solver(request.solver)?;
         let reservation = sh.reserve()?;
         // In a task of its own, so that a caller that gives up (a dropped HTTP request)
         // cannot leave the reservation or a half-queued capture behind.

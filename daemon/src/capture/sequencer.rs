@@ -28,7 +28,7 @@ use crate::hw::camera::{Camera, CameraSettings, TriggerMode};
 use crate::hw::leds::{
     Led, LedController, MAX_LEDS, MAX_STEPS, Outcome, Sequence, Step, StepEvent,
 };
-use crate::store::CaptureRequest;
+use crate::record::{CaptureRequest, InvalidRequest};
 
 /// Where each LED is, as the solver needs it: from calibration (or, simulated, exact).
 #[derive(Clone, Debug, PartialEq)]
@@ -145,7 +145,7 @@ impl RigSequencer {
 
     /// The request's LEDs (all of this rig's by default), each one this rig has: the one
     /// place where the request's numbers become [`Led`]s.
-    fn leds_of(&self, request: &CaptureRequest) -> Result<Vec<Led>, String> {
+    fn leds_of(&self, request: &CaptureRequest) -> Result<Vec<Led>, InvalidRequest> {
         let n = self.calibration.leds().min(MAX_LEDS);
         let Some(asked) = &request.lights else {
             return Ok(Led::first(n).collect());
@@ -154,9 +154,12 @@ impl RigSequencer {
             .iter()
             .map(|&l| match Led::try_from(l) {
                 Ok(led) if led.index() < n => Ok(led),
-                _ => Err(format!(
-                    "lights: this rig has LEDs 0 to {}, not {l}",
-                    n.saturating_sub(1)
+                _ => Err(InvalidRequest::new(
+                    "lights",
+                    format!(
+                        "lights: this rig has LEDs 0 to {}, not {l}",
+                        n.saturating_sub(1)
+                    ),
                 )),
             })
             .collect()
@@ -303,12 +306,12 @@ impl RigSequencer {
 
 #[async_trait::async_trait]
 impl Sequencer for RigSequencer {
-    fn check(&self, request: &CaptureRequest) -> Result<(), String> {
+    fn check(&self, request: &CaptureRequest) -> Result<(), InvalidRequest> {
         let leds = self.leds_of(request)?;
         if leds.len() + 1 > MAX_STEPS {
-            return Err(format!(
-                "lights: at most {} LEDs per capture",
-                MAX_STEPS - 1
+            return Err(InvalidRequest::new(
+                "lights",
+                format!("lights: at most {} LEDs per capture", MAX_STEPS - 1),
             ));
         }
         Ok(())

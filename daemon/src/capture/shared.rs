@@ -17,7 +17,8 @@ use super::options::SchedulerOptions;
 use super::status::{RigState, RigStatus};
 use super::ticket::{Progress, SubmitError};
 use super::traits::{Reconstructor, Sequencer};
-use crate::store::{CaptureId, CaptureMeta, CaptureState, Failure, FailureKind, Store, Timestamp};
+use crate::record::{CaptureState, Failure, FailureKind};
+use crate::store::{CaptureId, CaptureMeta, Store, Timestamp};
 
 /// A queued capture.
 pub(super) struct Job {

@@ -12,7 +12,8 @@ use tokio::sync::broadcast;
 
 use super::fake::{FakeReconstructor, FakeSequencer};
 use super::*;
-use crate::store::{CaptureId, CaptureRequest, CaptureState, FailureKind, Store, Trigger};
+use crate::record::{CaptureRequest, CaptureState, FailureKind, Trigger};
+use crate::store::{CaptureId, Store};
 
 struct Rig {
     sched: Scheduler,
@@ -453,7 +454,7 @@ async fn invalid_requests_are_refused_before_queueing() {
     ];
     for (req, needle) in cases {
         match r.sched.submit(req, Trigger::Http).await {
-            Err(SubmitError::Invalid(m)) => assert!(m.contains(needle), "{m}"),
+            Err(SubmitError::Invalid(e)) => assert!(e.message.contains(needle), "{e:?}"),
             other => panic!("{other:?}"),
         }
     }

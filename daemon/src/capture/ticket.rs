@@ -5,7 +5,8 @@ use std::time::Duration;
 
 use tokio::sync::watch;
 
-use crate::store::{self, CaptureId, CaptureMeta, CaptureState, Failure, FailureKind};
+use crate::record::{CaptureState, Failure, FailureKind, InvalidRequest};
+use crate::store::{self, CaptureId, CaptureMeta};
 
 /// A capture's state as its [`Ticket`] sees it.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -89,7 +90,7 @@ pub enum SubmitError {
     },
     /// The request is invalid for this rig.
     #[error("invalid capture request: {0}")]
-    Invalid(String),
+    Invalid(#[from] InvalidRequest),
     /// The daemon is stopping.
     #[error("rigd is shutting down")]
     ShuttingDown,

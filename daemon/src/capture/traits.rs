@@ -12,7 +12,8 @@ use tokio::sync::broadcast;
 
 use super::Event;
 use crate::hw::leds::Led;
-use crate::store::{CaptureId, CaptureRequest};
+use crate::record::{CaptureRequest, InvalidRequest};
+use crate::store::CaptureId;
 
 /// Any error, with its causes; the scheduler records its full chain as the failure message.
 pub type BoxError = Box<dyn std::error::Error + Send + Sync + 'static>;
@@ -25,7 +26,7 @@ pub type BoxError = Box<dyn std::error::Error + Send + Sync + 'static>;
 pub trait Sequencer: Send + Sync + 'static {
     /// Checks a request against this rig before it is queued (LED numbers in range, exposure
     /// supported); the message tells the client what is wrong. Accepts everything by default.
-    fn check(&self, request: &CaptureRequest) -> Result<(), String> {
+    fn check(&self, request: &CaptureRequest) -> Result<(), InvalidRequest> {
         let _ = request;
         Ok(())
     }
@@ -73,16 +74,19 @@ pub trait Reconstructor: Send + Sync + 'static {
     fn solvers(&self) -> Vec<SolverKind>;
 
     /// Refuses a `solver` this reconstructor does not offer, naming the ones it does.
-    fn check_solver(&self, solver: Option<SolverKind>) -> Result<(), String> {
+    fn check_solver(&self, solver: Option<SolverKind>) -> Result<(), InvalidRequest> {
         let offered = self.solvers();
         match solver {
-            Some(s) if !offered.contains(&s) => Err(format!(
-                "solver: {s} is not offered here (offered: {})",
-                offered
-                    .iter()
-                    .map(|k| k.as_str())
-                    .collect::<Vec<_>>()
-                    .join(", ")
+            Some(s) if !offered.contains(&s) => Err(InvalidRequest::new(
+                "solver",
+                format!(
+                    "solver: {s} is not offered here (offered: {})",
+                    offered
+                        .iter()
+                        .map(|k| k.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
             )),
             _ => Ok(()),
         }

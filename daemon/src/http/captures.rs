@@ -14,10 +14,8 @@ use serde::{Deserialize, Serialize};
 use super::error::blocking;
 use super::lookup::{capture_id, get_meta};
 use super::{AppError, AppState};
-use crate::store::{
-    CaptureId, CaptureMeta, CaptureRequest, CaptureState, Cursor, ListQuery, MAX_LIST_LIMIT,
-    Timestamp, Trigger, validate_tag,
-};
+use crate::record::{CaptureRequest, CaptureState, RequestError, Trigger, validate_tag};
+use crate::store::{CaptureId, CaptureMeta, Cursor, ListQuery, MAX_LIST_LIMIT, Timestamp};
 
 /// A capture as the API shows it: everything in its `meta.json`, and links.
 #[derive(Serialize)]
@@ -107,17 +105,13 @@ pub(super) async fn create(
     let request: CaptureRequest = if body.iter().all(u8::is_ascii_whitespace) {
         CaptureRequest::default()
     } else {
-        serde_json::from_slice(&body).map_err(|e| {
-            let message = format!("the capture request: {e}");
-            // A solver's name is a value, not the request's shape: `invalid_request`, as
-            // other values are, although serde checks it while it reads the JSON.
-            if e.is_data() && message.contains("unknown solver") {
-                AppError::Unprocessable {
-                    code: "invalid_request",
-                    message,
-                }
-            } else {
-                AppError::bad_request("invalid_json", message)
+        CaptureRequest::from_json(&body).map_err(|e| match e {
+            RequestError::Invalid(e) => AppError::Unprocessable {
+                code: "invalid_request",
+                message: format!("the capture request: {e}"),
+            },
+            RequestError::Json(e) => {
+                AppError::bad_request("invalid_json", format!("the capture request: {e}"))
             }
         })?
     };

@@ -219,9 +219,9 @@ impl From<SubmitError> for AppError {
                 message: e.to_string(),
                 retry_after,
             },
-            SubmitError::Invalid(m) => AppError::Unprocessable {
+            SubmitError::Invalid(e) => AppError::Unprocessable {
                 code: "invalid_request",
-                message: m,
+                message: e.message,
             },
             SubmitError::ShuttingDown => AppError::Unavailable {
                 code: "shutting_down",

@@ -33,7 +33,7 @@ use tokio_util::sync::CancellationToken;
 use super::{AppError, AppState};
 use crate::capture::{Event, Scheduler};
 pub use crate::prometheus::{Histogram, MetricsSource};
-use crate::store::CaptureState;
+use crate::record::CaptureState;
 
 /// Counters and histograms the daemon keeps; gauges are read when scraped.
 #[derive(Debug, Default)]

@@ -49,9 +49,8 @@ use super::files::{NPY, attach};
 use super::{AppError, AppState};
 use crate::capture::Reconstruction;
 use crate::capture::inspection;
-use crate::store::{
-    CaptureRequest, CaptureState, Failure, FailureKind, Timestamp, Trigger, validate_tag,
-};
+use crate::record::{CaptureRequest, CaptureState, Failure, FailureKind, Trigger, validate_tag};
+use crate::store::Timestamp;
 
 /// Most frames one upload may hold.
 pub const MAX_UPLOAD_FRAMES: usize = 1024;
@@ -365,10 +364,11 @@ pub(super) async fn reconstruct(
         code: "invalid_request",
         message,
     };
-    let solver = match parts.solver.take().filter(|s| !s.is_empty()) {
-        Some(s) => Some(s),
-        None => params.solver.clone(),
-    };
+    let solver = parts
+        .solver
+        .take()
+        .filter(|s| !s.is_empty())
+        .or_else(|| params.solver.clone());
     let solver = solver
         .map(|s| s.parse::<SolverKind>())
         .transpose()
@@ -377,7 +377,7 @@ pub(super) async fn reconstruct(
     st.scheduler()
         .reconstructor()
         .check_solver(solver)
-        .map_err(invalid)?;
+        .map_err(|e| invalid(e.message))?;
     let tag = parts.tag.take().filter(|t| !t.is_empty());
     if let Some(t) = &tag {
         validate_tag(t).map_err(|m| AppError::bad_request("malformed_upload", m))?;

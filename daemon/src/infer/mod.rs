@@ -24,6 +24,8 @@ use std::time::Duration;
 
 use serde::Deserialize;
 
+use crate::errors::ReadFileError;
+
 pub use self::health::RemoteHealth;
 pub use self::protocol::Encoding;
 pub use self::remote::{RemoteNetwork, RemoteOptions};
@@ -156,21 +158,18 @@ impl RemoteConfig {
     }
 
     /// The client's options: reads the token (`token_file`, else `token`) and the CA.
-    pub fn options(&self) -> anyhow::Result<RemoteOptions> {
-        use anyhow::Context as _;
+    pub fn options(&self) -> Result<RemoteOptions, ReadFileError> {
         let token = match &self.token_file {
             Some(p) => Some(
                 std::fs::read_to_string(p)
-                    .with_context(|| format!("remote token_file {}", p.display()))?
+                    .map_err(|e| ReadFileError::new("remote token_file", p, e))?
                     .trim()
                     .to_owned(),
             ),
             None => self.token.clone().filter(|t| !t.is_empty()),
         };
         let ca_pem = match &self.ca {
-            Some(p) => {
-                Some(std::fs::read(p).with_context(|| format!("remote ca {}", p.display()))?)
-            }
+            Some(p) => Some(std::fs::read(p).map_err(|e| ReadFileError::new("remote ca", p, e))?),
             None => None,
         };
         Ok(RemoteOptions {

@@ -11,7 +11,8 @@ use tokio::sync::oneshot;
 use super::*;
 use crate::capture::SchedulerOptions;
 use crate::capture::fake::{FakeReconstructor, FakeSequencer};
-use crate::store::{CaptureId, CaptureState, Store, Trigger};
+use crate::record::{CaptureState, Trigger};
+use crate::store::{CaptureId, Store};
 
 struct Server {
     addr: std::net::SocketAddr,

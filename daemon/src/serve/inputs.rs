@@ -9,7 +9,7 @@ use tokio_util::sync::CancellationToken;
 
 use crate::capture::{Scheduler, SubmitError};
 use crate::hw::leds::{LedController, LightEvent};
-use crate::store::{CaptureRequest, Trigger};
+use crate::record::{CaptureRequest, Trigger};
 
 /// Rising edges this soon after an accepted one (by the controller's clock) are ignored: a
 /// relay output bounces for a few milliseconds, and one capture's LED cycle takes far

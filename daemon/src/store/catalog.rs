@@ -8,7 +8,8 @@ use std::str::FromStr;
 
 use rusqlite::{Connection, OptionalExtension, params};
 
-use super::{CaptureId, CaptureMeta, CaptureState, Error, Timestamp};
+use super::{CaptureId, CaptureMeta, Error, Timestamp};
+use crate::record::CaptureState;
 
 type Result<T> = std::result::Result<T, Error>;
 
@@ -265,7 +266,7 @@ fn json(meta: &CaptureMeta) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::store::{CaptureRequest, Trigger};
+    use crate::record::{CaptureRequest, Trigger};
 
     fn meta(id: &str, ms: i64, tag: Option<&str>) -> CaptureMeta {
         let req = CaptureRequest {

@@ -2,7 +2,8 @@
 
 use std::path::PathBuf;
 
-use super::{CaptureId, CaptureState, InvalidId};
+use super::{CaptureId, InvalidId};
+use crate::record::CaptureState;
 
 /// What went wrong reading or writing the data directory or its catalogue.
 #[derive(Debug, thiserror::Error)]

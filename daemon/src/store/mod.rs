@@ -26,8 +26,8 @@
 //!
 //! # Layout
 //! - [`id`]: [`CaptureId`], validated ids that cannot leave the data directory.
-//! - [`request`]: [`CaptureRequest`], [`Pose`], [`Trigger`]: what was asked for.
-//! - [`meta`]: [`CaptureMeta`] and its parts (state, failure, timings, quality).
+//! - [`meta`]: [`CaptureMeta`] and its parts (timings, quality); the request, state and
+//!   failure it records are [`crate::record`]'s.
 //! - [`timestamp`]: [`Timestamp`], RFC 3339 wall-clock instants.
 //! - [`catalog`]: the SQLite catalogue, [`ListQuery`], [`Page`], [`Cursor`].
 //! - `reconcile`: bringing catalogue and folders together on start.
@@ -40,7 +40,6 @@ pub mod error;
 pub mod id;
 pub mod meta;
 mod reconcile;
-pub mod request;
 pub mod timestamp;
 
 use std::fs;
@@ -54,14 +53,11 @@ use rig_diligent::{NormalMap, Stack};
 pub use catalog::{Cursor, ListQuery, MAX_LIST_LIMIT, Page};
 pub use error::Error;
 pub use id::{CaptureId, InvalidId};
-pub use meta::{
-    CaptureMeta, CaptureState, Failure, FailureKind, GroundTruthError, InspectionMeta, Quality,
-    StackInfo, Timings,
-};
+pub use meta::{CaptureMeta, GroundTruthError, InspectionMeta, Quality, StackInfo, Timings};
 pub use reconcile::{Quarantined, Reconciliation};
-pub use request::{CaptureRequest, MAX_TAG_LEN, Pose, Trigger, validate_tag};
 pub use timestamp::Timestamp;
 
+use crate::record::{CaptureRequest, CaptureState, Trigger};
 use catalog::Catalog;
 
 /// Result type of the store.

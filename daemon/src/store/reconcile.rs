@@ -21,10 +21,8 @@ use std::collections::HashMap;
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use super::{
-    CaptureId, CaptureMeta, CaptureState, Error, Failure, FailureKind, META_FILE, Result, Store,
-    atomic,
-};
+use super::{CaptureId, CaptureMeta, Error, META_FILE, Result, Store, atomic};
+use crate::record::{CaptureState, Failure, FailureKind};
 
 /// What [`Store::open`] found and did.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]

@@ -3,6 +3,7 @@
 use ndarray::{Array2, Array3};
 
 use super::*;
+use crate::record::{CaptureRequest, CaptureState, FailureKind, Trigger};
 
 fn stack() -> Stack {
     let q = 3;

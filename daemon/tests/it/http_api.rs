@@ -14,7 +14,7 @@ use rig_diligent::ErrorStats;
 use rigd::capture::SchedulerOptions;
 use rigd::capture::fake::{FakeReconstructor, FakeSequencer};
 use rigd::http::HttpOptions;
-use rigd::store::CaptureState;
+use rigd::record::CaptureState;
 use tower::ServiceExt;
 
 #[tokio::test]
@@ -970,7 +970,7 @@ async fn a_capture_is_captured_only_once_its_frames_are_on_disk() {
     assert_eq!(states.last(), Some(&CaptureState::Failed));
     let meta = api.finished(&id).await;
     let e = meta.error.expect("a failure");
-    assert_eq!(e.kind, rigd::store::FailureKind::Storage, "{e:?}");
+    assert_eq!(e.kind, rigd::record::FailureKind::Storage, "{e:?}");
     assert!(meta.timings.store_ms.is_some());
     // With a disk that takes it, `captured` comes with the folder written and synced.
     std::fs::remove_file(&tmp).unwrap();

@@ -11,8 +11,8 @@ use rig_solve::SolverKind;
 use rigd::capture::fake::FakeSequencer;
 use rigd::capture::{InspectionConfig, SchedulerOptions};
 use rigd::http::HttpOptions;
+use rigd::record::CaptureState;
 use rigd::serve::solvers::SolverSet;
-use rigd::store::CaptureState;
 
 use crate::http_support::Api;
 

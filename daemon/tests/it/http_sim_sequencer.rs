@@ -16,8 +16,9 @@ use rigd::hw::camera::{Camera, CameraError, CameraInfo, CameraSettings, Frame};
 use rigd::hw::leds::port::PortSpec;
 use rigd::hw::leds::serial::{SerialLeds, SerialOptions};
 use rigd::hw::leds::{LedController, MAX_LEDS};
+use rigd::record::CaptureRequest;
 use rigd::serve::sim::SimRig;
-use rigd::store::{CaptureId, CaptureRequest};
+use rigd::store::CaptureId;
 
 async fn lights_of(rig: &SimRig) -> Arc<dyn LedController> {
     SerialLeds::open(
@@ -103,7 +104,11 @@ async fn frames_are_matched_to_their_leds_with_either_trigger() {
             lights: Some(vec![16]),
             ..Default::default()
         };
-        assert!(seq.check(&bad).unwrap_err().contains("0 to 15"));
+        let e = seq.check(&bad).unwrap_err();
+        assert!(
+            e.field == "lights" && e.message.contains("0 to 15"),
+            "{e:?}"
+        );
         lights.shutdown().await.unwrap();
     }
 }
@@ -244,7 +249,7 @@ async fn the_trigger_input_starts_a_capture() {
             .unwrap();
         if let rigd::capture::Event::State {
             id,
-            state: rigd::store::CaptureState::Done,
+            state: rigd::record::CaptureState::Done,
             ..
         } = e
         {
@@ -252,7 +257,7 @@ async fn the_trigger_input_starts_a_capture() {
         }
     };
     let m = sched.store().get(&id).unwrap();
-    assert_eq!(m.trigger, rigd::store::Trigger::Input);
+    assert_eq!(m.trigger, rigd::record::Trigger::Input);
     assert!(m.quality.ground_truth.is_some());
     // A falling edge starts nothing; only one capture exists.
     rig.controller.set_trigger_input(false);

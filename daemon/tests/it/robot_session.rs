@@ -7,8 +7,9 @@ use std::time::Duration;
 use rig_sim::robot::{Outcome, Pose, Reply, SimRobot};
 use rigd::capture::fake::{FakeReconstructor, FakeSequencer};
 use rigd::capture::{Event, Scheduler, SchedulerOptions};
+use rigd::record::{CaptureState, Trigger};
 use rigd::robot::{self, RobotOptions};
-use rigd::store::{CaptureId, CaptureState, Store, Trigger};
+use rigd::store::{CaptureId, Store};
 use tokio::net::TcpListener;
 
 struct Rig {

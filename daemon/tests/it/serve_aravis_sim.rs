@@ -8,8 +8,9 @@ use rig_diligent::ErrorStats;
 use rig_solve::SolverKind;
 use rigd::capture::FrameSink;
 use rigd::config::{CameraSpec, Config};
+use rigd::record::CaptureRequest;
 use rigd::serve::backends;
-use rigd::store::{CaptureId, CaptureRequest};
+use rigd::store::CaptureId;
 
 /// One capture through the backends `camera` names, solved by least squares: (driver,
 /// mean angular error against the scene's truth, frames).

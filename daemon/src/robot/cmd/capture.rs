@@ -15,8 +15,8 @@ use tokio::sync::mpsc;
 
 use super::Capture;
 use crate::capture::{Scheduler, SubmitError, Ticket};
+use crate::record::{CaptureRequest, CaptureState, Trigger};
 use crate::robot::Reply;
-use crate::store::{CaptureRequest, CaptureState, Trigger};
 
 /// Submits the capture and returns the first reply (`ACK`, `BUSY` or `ERR`); after an
 /// `ACK`, the ticket to follow with [`follow`].

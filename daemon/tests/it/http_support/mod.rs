@@ -14,7 +14,8 @@ use http_body_util::BodyExt;
 use rigd::capture::fake::{FakeReconstructor, FakeSequencer};
 use rigd::capture::{Event, Reconstructor, Scheduler, SchedulerOptions};
 use rigd::http::{AppState, HttpOptions, StaticRig, app};
-use rigd::store::{CaptureId, CaptureMeta, CaptureState, Store};
+use rigd::record::CaptureState;
+use rigd::store::{CaptureId, CaptureMeta, Store};
 use serde_json::Value;
 use tower::ServiceExt;
 

@@ -53,32 +53,83 @@ impl Default for CaptureRequest {
 }
 
 impl CaptureRequest {
-    /// Checks every field; the message names the field.
-    pub fn validate(&self) -> Result<(), String> {
+    /// Reads a request from JSON. A solver's name is a value, as exposure and LEDs are, so
+    /// an unknown one is [`RequestError::Invalid`], not a malformed request.
+    pub fn from_json(body: &[u8]) -> Result<CaptureRequest, RequestError> {
+        let value: serde_json::Value = serde_json::from_slice(body)?;
+        if let Some(serde_json::Value::String(name)) = value.get("solver") {
+            name.parse::<SolverKind>()
+                .map_err(|e| InvalidRequest::new("solver", e.to_string()))?;
+        }
+        Ok(serde_json::from_value(value)?)
+    }
+
+    /// Checks every field; the refusal names the field.
+    pub fn validate(&self) -> Result<(), InvalidRequest> {
         if let Some(lights) = &self.lights {
             if lights.is_empty() || lights.len() > 256 {
-                return Err("lights: give 1 to 256 LED numbers".into());
+                return Err(InvalidRequest::new(
+                    "lights",
+                    "lights: give 1 to 256 LED numbers",
+                ));
             }
             let mut seen = std::collections::HashSet::new();
             if let Some(d) = lights.iter().find(|l| !seen.insert(**l)) {
-                return Err(format!("lights: LED {d} is listed twice"));
+                return Err(InvalidRequest::new(
+                    "lights",
+                    format!("lights: LED {d} is listed twice"),
+                ));
             }
         }
         if let Some(e) = self.exposure_us
             && !(1..=10_000_000).contains(&e)
         {
-            return Err(format!(
-                "exposure_us: {e} is outside 1..=10000000 microseconds"
+            return Err(InvalidRequest::new(
+                "exposure_us",
+                format!("exposure_us: {e} is outside 1..=10000000 microseconds"),
             ));
         }
         if let Some(p) = &self.pose {
-            p.validate().map_err(|e| format!("pose: {e}"))?;
+            p.validate()
+                .map_err(|e| InvalidRequest::new("pose", format!("pose: {e}")))?;
         }
         if let Some(t) = &self.tag {
-            validate_tag(t)?;
+            validate_tag(t).map_err(|e| InvalidRequest::new("tag", e))?;
         }
         Ok(())
     }
+}
+
+/// A request refused for one of its values: this rig, these limits. HTTP answers 422
+/// `invalid_request`, the robot line `ERR <seq> invalid`.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{message}")]
+pub struct InvalidRequest {
+    /// The request's field (`lights`, `exposure_us`, `pose`, `tag`, `solver`).
+    pub field: &'static str,
+    /// What is wrong, for people; it names the field.
+    pub message: String,
+}
+
+impl InvalidRequest {
+    /// A refusal of `field`.
+    pub fn new(field: &'static str, message: impl Into<String>) -> InvalidRequest {
+        InvalidRequest {
+            field,
+            message: message.into(),
+        }
+    }
+}
+
+/// Why [`CaptureRequest::from_json`] gave no request.
+#[derive(Debug, thiserror::Error)]
+pub enum RequestError {
+    /// Not JSON, or not a request's shape (an unknown field, a wrong type).
+    #[error(transparent)]
+    Json(#[from] serde_json::Error),
+    /// A value this daemon does not know.
+    #[error(transparent)]
+    Invalid(#[from] InvalidRequest),
 }
 
 /// What started a capture.
@@ -114,12 +165,16 @@ mod tests {
         let r: CaptureRequest =
             serde_json::from_str(r#"{"tag":"a b","lights":[1,2],"reconstruct":false}"#).unwrap();
         assert!(!r.reconstruct);
-        assert!(r.validate().unwrap_err().contains("tag"));
+        assert_eq!(r.validate().unwrap_err().field, "tag");
         let r = CaptureRequest {
             lights: Some(vec![3, 1, 3]),
             ..Default::default()
         };
-        assert_eq!(r.validate().unwrap_err(), "lights: LED 3 is listed twice");
+        let e = r.validate().unwrap_err();
+        assert_eq!(
+            (e.field, e.to_string().as_str()),
+            ("lights", "lights: LED 3 is listed twice")
+        );
         let r = CaptureRequest {
             pose: Some(Pose {
                 position: [0.0; 3],
@@ -127,6 +182,31 @@ mod tests {
             }),
             ..Default::default()
         };
-        assert!(r.validate().unwrap_err().starts_with("pose: "));
+        assert!(r.validate().unwrap_err().to_string().starts_with("pose: "));
+    }
+
+    #[test]
+    fn an_unknown_solver_is_a_value_refused_and_a_wrong_shape_is_json() {
+        match CaptureRequest::from_json(br#"{"solver":"magic","tag":"a"}"#) {
+            Err(RequestError::Invalid(e)) => {
+                assert_eq!(e.field, "solver");
+                assert!(e.message.contains("cnn, ls or robust"), "{e}");
+            }
+            other => panic!("{other:?}"),
+        }
+        for shape in [
+            &br#"{"solver":3}"#[..],
+            br#"{"tagg":"x"}"#,
+            b"{",
+            br#"{"exposure_us":-1}"#,
+        ] {
+            assert!(
+                matches!(CaptureRequest::from_json(shape), Err(RequestError::Json(_))),
+                "{}",
+                String::from_utf8_lossy(shape)
+            );
+        }
+        let r = CaptureRequest::from_json(br#"{"solver":"ls","reconstruct":false}"#).unwrap();
+        assert_eq!((r.solver, r.reconstruct), (Some(SolverKind::Ls), false));
     }
 }
