@@ -11,9 +11,11 @@
 //! Tar rather than zip: the frames are PNG already (zip would not shrink them), tar streams
 //! with no central directory, and `Content-Length` is known before the first byte.
 //! Every file is opened before the answer starts, so the archive is one consistent state
-//! of the capture even if it changes while it streams; at most
-//! [`HttpOptions::max_archives`](super::HttpOptions::max_archives) stream at once (one more
-//! is `429 busy`), which bounds the file descriptors they hold.
+//! of the capture even if it changes while it streams. Two bounds keep the file descriptors
+//! they hold in check, each answered `429 busy` when reached: at most
+//! [`HttpOptions::max_archives`](super::HttpOptions::max_archives) stream at once, and
+//! together they hold at most
+//! [`HttpOptions::max_archive_files`](super::HttpOptions::max_archive_files) files open.
 
 use std::path::PathBuf;
 
@@ -170,11 +172,19 @@ pub(super) async fn archive(
     let slot = slot(&st)?;
     let store = st.scheduler().store().clone();
     let key = id.clone();
-    let (parts, total) = blocking(move || {
-        let (meta, dir) = stored_folder(&store, &key)?;
-        plan(dir, key.as_str(), &meta.files)
-    })
-    .await?;
+    let (meta, dir) = blocking(move || stored_folder(&store, &key)).await?;
+    // `meta.json` and every listed file, before any is opened.
+    let files = 1 + meta.files.iter().filter(|f| *f != META_FILE).count();
+    let open = st.archive_files(files).ok_or_else(|| AppError::Busy {
+        message: format!(
+            "archives under way hold {} files open, the most at once, and this one needs {files}; \
+             retry shortly",
+            st.options().max_archive_files
+        ),
+        retry_after: std::time::Duration::from_secs(2),
+    })?;
+    let key = id.clone();
+    let (parts, total) = blocking(move || plan(dir, key.as_str(), &meta.files)).await?;
     let body = stream::iter(parts)
         .map(|part| match part {
             Part::Bytes(b) => stream::once(async move { Ok::<_, std::io::Error>(b) }).boxed(),
@@ -203,7 +213,7 @@ pub(super) async fn archive(
         })
         .flatten()
         .inspect(move |_| {
-            let _ = &slot;
+            let _ = (&slot, &open);
         });
     let mut resp = Body::from_stream(body).into_response();
     let h = resp.headers_mut();

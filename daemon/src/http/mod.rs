@@ -92,8 +92,12 @@ pub struct HttpOptions {
     pub header_read_timeout: Duration,
     /// Archives (`archive.tar`) streamed at once; one more is answered `429 busy`. Each
     /// holds every file of its capture open while it streams (one consistent state), so
-    /// this bounds the file descriptors archives take.
+    /// this and [`HttpOptions::max_archive_files`] bound the file descriptors archives take.
     pub max_archives: usize,
+    /// Files all archives together hold open at once; an archive that would take more is
+    /// answered `429 busy`. The default, 1024, is half the unit's `LimitNOFILE` (2048): eight
+    /// archives of 260-file captures would otherwise take them all.
+    pub max_archive_files: usize,
 }
 
 impl Default for HttpOptions {
@@ -108,6 +112,7 @@ impl Default for HttpOptions {
             max_connections: 512,
             header_read_timeout: Duration::from_secs(15),
             max_archives: 8,
+            max_archive_files: 1024,
         }
     }
 }
@@ -125,6 +130,7 @@ struct Inner {
     metrics: Arc<Metrics>,
     stopping: CancellationToken,
     archives: Arc<tokio::sync::Semaphore>,
+    archive_files: Arc<tokio::sync::Semaphore>,
 }
 
 impl std::fmt::Debug for AppState {
@@ -149,6 +155,9 @@ impl AppState {
                 scheduler,
                 rig,
                 archives: Arc::new(tokio::sync::Semaphore::new(options.max_archives.max(1))),
+                archive_files: Arc::new(tokio::sync::Semaphore::new(
+                    options.max_archive_files.max(1),
+                )),
                 options,
                 metrics,
                 stopping,
@@ -175,6 +184,19 @@ impl AppState {
     /// body until the stream ends.
     pub(crate) fn archive_slot(&self) -> Option<tokio::sync::OwnedSemaphorePermit> {
         self.inner.archives.clone().try_acquire_owned().ok()
+    }
+
+    /// Room for `files` more open files in archives ([`HttpOptions::max_archive_files`]),
+    /// held by the archive's body until the stream ends. An archive with more files than
+    /// the whole budget takes all of it rather than never streaming.
+    pub(crate) fn archive_files(&self, files: usize) -> Option<tokio::sync::OwnedSemaphorePermit> {
+        let n = files.clamp(1, self.inner.options.max_archive_files.max(1));
+        let n = u32::try_from(n).unwrap_or(u32::MAX);
+        self.inner
+            .archive_files
+            .clone()
+            .try_acquire_many_owned(n)
+            .ok()
     }
 
     /// The metrics.

@@ -207,7 +207,8 @@ pub fn document() -> Value {
     ] {
         paths.insert(path.into(), json!({ "get": file_op(summary, media) }));
     }
-    // Archives streaming at once are bounded (`HttpOptions::max_archives`).
+    // Archives streaming at once, and the files they hold open, are bounded
+    // (`HttpOptions::max_archives`, `HttpOptions::max_archive_files`).
     let archive = &mut paths["/v1/captures/{id}/archive.tar"]["get"]["responses"];
     if let Some(r) = archive.as_object_mut() {
         r.extend(errors(&[429]));

@@ -179,6 +179,56 @@ async fn archives_streaming_at_once_are_bounded() {
 }
 
 #[tokio::test]
+async fn files_that_archives_hold_open_are_bounded() {
+    // The files of one archive: meta.json and the rest its meta lists.
+    let files = {
+        let api = Api::new().await;
+        let id = api.capture(r#"{"lights":[1,2]}"#).await;
+        let m = api.finished(&id).await;
+        1 + m.files.iter().filter(|f| *f != "meta.json").count()
+    };
+    // Room for one archive's files, not two; slots to spare.
+    let hopts = HttpOptions {
+        max_archive_files: 2 * files - 1,
+        ..HttpOptions::default()
+    };
+    let (seq, rec) = fakes();
+    let api = Api::with(seq, rec, SchedulerOptions::default(), hopts).await;
+    let id = api.capture(r#"{"lights":[1,2]}"#).await;
+    api.finished(&id).await;
+    let uri = format!("/v1/captures/{id}/archive.tar");
+    let slow = api
+        .router()
+        .oneshot(Request::get(&uri).body(Body::empty()).unwrap())
+        .await
+        .unwrap();
+    assert_eq!(slow.status(), StatusCode::OK);
+    let r = api.get(&uri).await;
+    assert_eq!(
+        (r.status, r.code().as_str()),
+        (StatusCode::TOO_MANY_REQUESTS, "busy"),
+        "{:?}",
+        r.json()
+    );
+    let message = r.json()["error"]["message"].as_str().unwrap().to_owned();
+    assert!(message.contains(&format!("needs {files}")), "{message}");
+    drop(slow);
+    assert_eq!(api.get(&uri).await.status, StatusCode::OK);
+
+    // A capture with more files than the whole budget still streams, alone.
+    let (seq, rec) = fakes();
+    let hopts = HttpOptions {
+        max_archive_files: 1,
+        ..HttpOptions::default()
+    };
+    let api = Api::with(seq, rec, SchedulerOptions::default(), hopts).await;
+    let id = api.capture("{}").await;
+    api.finished(&id).await;
+    let r = api.get(&format!("/v1/captures/{id}/archive.tar")).await;
+    assert_eq!(r.status, StatusCode::OK);
+}
+
+#[tokio::test]
 async fn the_archive_is_the_capture_folder() {
     let api = Api::new().await;
     let id = api.capture(r#"{"lights":[1,5,3]}"#).await;
