@@ -11,6 +11,7 @@
 //! | `token` | none (no authentication) | `RIGD_TOKEN` | |
 //! | `token_file` | none | `RIGD_TOKEN_FILE` | `--token-file` |
 //! | `allow_unauthenticated` | `false` | `RIGD_ALLOW_UNAUTHENTICATED` | `--allow-unauthenticated` |
+//! | `protect_reads` | `false` (the token guards changes only) | `RIGD_PROTECT_READS` | `--protect-reads` |
 //! | `queue_size` | `8` | `RIGD_QUEUE_SIZE` | `--queue-size` |
 //! | `capture_timeout` | `60s` | `RIGD_CAPTURE_TIMEOUT` | `--capture-timeout` |
 //! | `max_request_bytes` | `1 MiB` | `RIGD_MAX_REQUEST_BYTES` | `--max-request-bytes` |
@@ -83,6 +84,8 @@ pub struct Config {
     pub token: Option<String>,
     /// Serve a non-loopback `listen` without a token (else that is an error).
     pub allow_unauthenticated: bool,
+    /// Reads need the token too (all but the health probes and the viewer's own files).
+    pub protect_reads: bool,
     /// Captures that may wait for the rig; also the uploads in flight at once.
     pub queue_size: usize,
     /// Longest one capture may take the rig.
@@ -177,6 +180,10 @@ pub struct ServeArgs {
     /// delete captures [env: RIGD_ALLOW_UNAUTHENTICATED]
     #[arg(long)]
     pub allow_unauthenticated: bool,
+    /// Reads need the token too: captures, files, events, metrics; not /healthz, /readyz
+    /// or the viewer's own files [env: RIGD_PROTECT_READS]
+    #[arg(long)]
+    pub protect_reads: bool,
     /// Captures that may wait for the rig, and uploads in flight [env: RIGD_QUEUE_SIZE]
     /// [default: 8]
     #[arg(long, value_name = "N")]
@@ -239,6 +246,7 @@ impl Config {
             lights: LedsSpec::Sim,
             token: None,
             allow_unauthenticated: false,
+            protect_reads: false,
             queue_size: 8,
             capture_timeout: Duration::from_secs(60),
             max_request_bytes: 1 << 20,
@@ -316,6 +324,12 @@ impl Config {
                 Some(t)
             }
         };
+        if cfg.protect_reads && cfg.token.is_none() {
+            return Err(ConfigError::Invalid {
+                origin: "protect_reads".into(),
+                message: "protecting reads needs a token: set token_file (or RIGD_TOKEN)".into(),
+            });
+        }
         if cfg.token.is_none() && !cfg.listen.ip().is_loopback() && !cfg.allow_unauthenticated {
             return Err(ConfigError::Invalid {
                 origin: "listen".into(),

@@ -96,6 +96,7 @@ pub(super) struct Layer {
     token: Option<String>,
     token_file: Option<PathBuf>,
     allow_unauthenticated: Option<bool>,
+    protect_reads: Option<bool>,
     queue_size: Option<usize>,
     #[serde(default, deserialize_with = "crate::durations::duration")]
     capture_timeout: Option<Duration>,
@@ -159,6 +160,7 @@ impl Layer {
             token: get(env, "token", |s| Ok(s.to_owned()))?,
             token_file: get(env, "token_file", |s| Ok(PathBuf::from(s)))?,
             allow_unauthenticated: get(env, "allow_unauthenticated", plain::<bool>)?,
+            protect_reads: get(env, "protect_reads", plain::<bool>)?,
             queue_size: get(env, "queue_size", plain::<usize>)?,
             capture_timeout: get(env, "capture_timeout", crate::durations::parse_duration)?,
             max_request_bytes: get(env, "max_request_bytes", str::parse)?,
@@ -189,6 +191,7 @@ impl Layer {
             token: None,
             token_file: a.token_file.clone(),
             allow_unauthenticated: a.allow_unauthenticated.then_some(true),
+            protect_reads: a.protect_reads.then_some(true),
             queue_size: a.queue_size,
             capture_timeout: a.capture_timeout,
             max_request_bytes: a.max_request_bytes,
@@ -276,6 +279,7 @@ impl Layer {
             token,
             token_file,
             allow_unauthenticated,
+            protect_reads,
             queue_size,
             capture_timeout,
             max_request_bytes,
@@ -305,6 +309,7 @@ impl Layer {
         set(&mut cfg.camera, camera);
         set(&mut cfg.lights, lights);
         set(&mut cfg.allow_unauthenticated, allow_unauthenticated);
+        set(&mut cfg.protect_reads, protect_reads);
         set(&mut cfg.queue_size, queue_size);
         set(&mut cfg.capture_timeout, capture_timeout);
         set(&mut cfg.max_request_bytes, max_request_bytes.map(|b| b.0));

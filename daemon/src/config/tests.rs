@@ -221,6 +221,19 @@ fn bad_values_name_their_source() {
 }
 
 #[test]
+fn protected_reads_need_a_token() {
+    let m = resolve(&["--protect-reads"], &[]).unwrap_err().to_string();
+    assert!(
+        m.starts_with("protect_reads: ") && m.contains("token"),
+        "{m}"
+    );
+    let token = [("RIGD_TOKEN", "0123456789abcdef-env")];
+    let c = resolve(&["--protect-reads"], &token).unwrap();
+    assert!(c.protect_reads);
+    assert!(!resolve(&[], &token).unwrap().protect_reads);
+}
+
+#[test]
 fn open_addresses_without_a_token_are_refused_unless_allowed() {
     let e = resolve(&["--listen", "0.0.0.0:8080"], &[]).unwrap_err();
     let m = e.to_string();
@@ -531,7 +544,7 @@ fn the_remote_table_names_the_server_and_the_environment_gives_its_token() {
 #[test]
 fn the_keys_are_layers_fields_and_the_docs_table_lists_each_once() {
     let keys = layer::keys();
-    assert_eq!(keys.len(), 25, "{keys:?}");
+    assert_eq!(keys.len(), 26, "{keys:?}");
     assert!(keys.contains(&"listen") && keys.contains(&"remote"));
     let doc = include_str!("../config.rs");
     let rows: Vec<&str> = doc

@@ -1,9 +1,10 @@
-//! The layers every request passes: bearer-token check for mutating requests, body size
-//! limits, a JSON body for errors that layers answer bare, request counting.
+//! The layers every request passes: bearer-token check for mutating requests (and, with
+//! `protect_reads`, for reads), body size limits, a JSON body for errors that layers answer
+//! bare, request counting.
 
 use axum::body::Body;
 use axum::extract::{MatchedPath, Request, State};
-use axum::http::{HeaderValue, Method, StatusCode, header};
+use axum::http::{HeaderMap, HeaderValue, Method, StatusCode, header};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 use subtle::ConstantTimeEq;
@@ -16,29 +17,80 @@ fn mutating(method: &Method) -> bool {
     !matches!(*method, Method::GET | Method::HEAD | Method::OPTIONS)
 }
 
-/// With a token configured, every mutating request needs `Authorization: Bearer <token>`.
-/// The comparison takes the same time wherever the tokens differ.
+/// The cookie the viewer keeps the token in, for what a page cannot give a header: images
+/// and the event stream.
+pub(super) const TOKEN_COOKIE: &str = "rigd_token";
+
+/// What anyone may read even with `protect_reads`: the probes (an orchestrator has no
+/// token) and the viewer's own files, which hold no data and ask for the token.
+fn open_to_read(path: &str) -> bool {
+    matches!(path, "/" | "/healthz" | "/readyz") || path.starts_with("/ui/")
+}
+
+/// The bearer token of `Authorization`.
+fn bearer(headers: &HeaderMap) -> Option<&str> {
+    let v = headers.get(header::AUTHORIZATION)?.to_str().ok()?;
+    let (scheme, rest) = v.split_once(' ')?;
+    scheme.eq_ignore_ascii_case("bearer").then(|| rest.trim())
+}
+
+/// The token of the [`TOKEN_COOKIE`] cookie, percent-decoded (the page writes it with
+/// `encodeURIComponent`).
+fn cookie_token(headers: &HeaderMap) -> Option<Vec<u8>> {
+    headers
+        .get_all(header::COOKIE)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(';'))
+        .find_map(|c| c.trim().strip_prefix(TOKEN_COOKIE)?.strip_prefix('='))
+        .and_then(percent_decode)
+}
+
+fn percent_decode(s: &str) -> Option<Vec<u8>> {
+    let b = s.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        if b[i] == b'%' {
+            let hex = std::str::from_utf8(b.get(i + 1..i + 3)?).ok()?;
+            out.push(u8::from_str_radix(hex, 16).ok()?);
+            i += 3;
+        } else {
+            out.push(b[i]);
+            i += 1;
+        }
+    }
+    Some(out)
+}
+
+/// With a token configured, every mutating request needs `Authorization: Bearer <token>`;
+/// with `protect_reads`, so does every read but [`open_to_read`]'s, which may instead carry
+/// the token in the [`TOKEN_COOKIE`] cookie. A cookie never authorises a change: a browser
+/// attaches cookies to requests that other pages forge. The comparison takes the same time
+/// wherever the tokens differ.
 pub(super) async fn auth(State(st): State<AppState>, req: Request, next: Next) -> Response {
     let Some(token) = st.options().token.as_deref() else {
         return next.run(req).await;
     };
-    if !mutating(req.method()) {
+    let changes = mutating(req.method());
+    if !changes && !(st.options().protect_reads && !open_to_read(req.uri().path())) {
         return next.run(req).await;
     }
-    let given = req
-        .headers()
-        .get(header::AUTHORIZATION)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| {
-            let (scheme, rest) = v.split_once(' ')?;
-            scheme.eq_ignore_ascii_case("bearer").then(|| rest.trim())
-        });
+    let given = match bearer(req.headers()) {
+        Some(b) => Some(b.as_bytes().to_vec()),
+        None if !changes => cookie_token(req.headers()),
+        None => None,
+    };
     match given {
-        None => AppError::Unauthorized(
+        None if changes => AppError::Unauthorized(
             "this request changes the rig's state: send Authorization: Bearer <token>",
         )
         .into_response(),
-        Some(g) if bool::from(g.as_bytes().ct_eq(token.as_bytes())) => next.run(req).await,
+        None => AppError::Unauthorized(
+            "this rig protects its reads: send Authorization: Bearer <token>",
+        )
+        .into_response(),
+        Some(g) if bool::from(g.ct_eq(token.as_bytes())) => next.run(req).await,
         Some(_) => AppError::Unauthorized("the bearer token is wrong").into_response(),
     }
 }

@@ -71,6 +71,8 @@ use crate::capture::Scheduler;
 pub struct HttpOptions {
     /// Bearer token for every mutating request; none means no authentication.
     pub token: Option<String>,
+    /// Reads need the token too (see `middleware::auth`); only with a token.
+    pub protect_reads: bool,
     /// Largest body of any request but uploads.
     pub max_request_bytes: u64,
     /// Largest body of `POST /v1/reconstructions`.
@@ -104,6 +106,7 @@ impl Default for HttpOptions {
     fn default() -> Self {
         HttpOptions {
             token: None,
+            protect_reads: false,
             max_request_bytes: 1 << 20,
             max_upload_bytes: 256 << 20,
             request_timeout: Duration::from_secs(300),

@@ -325,6 +325,7 @@ pub async fn signal() {
 fn http_options(config: &Config) -> HttpOptions {
     HttpOptions {
         token: config.token.clone(),
+        protect_reads: config.protect_reads,
         max_request_bytes: config.max_request_bytes,
         max_upload_bytes: config.max_upload_bytes,
         loopback_hosts_only: config.listen.ip().is_loopback(),

@@ -706,6 +706,86 @@ async fn a_token_guards_every_mutating_request() {
 }
 
 #[tokio::test]
+async fn protected_reads_need_the_token_in_a_header_or_the_viewers_cookie() {
+    // `;`, `%` and `=` in the token: the cookie carries it percent-encoded.
+    let token = "0123456789abcdef;%=token";
+    let cookie = "0123456789abcdef%3B%25%3Dtoken";
+    let (s, r) = fakes();
+    let opts = HttpOptions {
+        token: Some(token.into()),
+        protect_reads: true,
+        ..Default::default()
+    };
+    let api = Api::with(s, r, SchedulerOptions::default(), opts).await;
+    let id = api
+        .sched
+        .submit(Default::default(), rigd::record::Trigger::Http)
+        .await
+        .unwrap();
+    let id = id.id().clone();
+    api.finished(&id).await;
+    let read = |uri: &str, header: Option<(header::HeaderName, String)>| {
+        let mut b = Request::get(uri);
+        if let Some((n, v)) = header {
+            b = b.header(n, v);
+        }
+        b.body(Body::empty()).unwrap()
+    };
+    let reads = [
+        "/v1/captures".to_owned(),
+        format!("/v1/captures/{id}"),
+        format!("/v1/captures/{id}/normal.png"),
+        format!("/v1/captures/{id}/archive.tar"),
+        "/v1/rig".to_owned(),
+        "/v1/openapi.json".to_owned(),
+        "/metrics".to_owned(),
+    ];
+    for uri in &reads {
+        for wrong in [
+            None,
+            Some((
+                header::AUTHORIZATION,
+                "Bearer wrong-token-0123456789".to_owned(),
+            )),
+            Some((
+                header::COOKIE,
+                "rigd_token=wrong-token-0123456789".to_owned(),
+            )),
+            Some((header::COOKIE, format!("other={cookie}"))),
+            Some((header::COOKIE, "rigd_token=%zz".to_owned())),
+        ] {
+            let r = api.call(read(uri, wrong.clone())).await;
+            assert_eq!(
+                (r.status, r.code().as_str()),
+                (StatusCode::UNAUTHORIZED, "unauthorized"),
+                "{uri} {wrong:?}"
+            );
+        }
+        let by_header = (header::AUTHORIZATION, format!("Bearer {token}"));
+        let by_cookie = (header::COOKIE, format!("theme=dark; rigd_token={cookie}"));
+        for right in [by_header, by_cookie] {
+            let r = api.call(read(uri, Some(right.clone()))).await;
+            assert_eq!(r.status, StatusCode::OK, "{uri} {right:?}");
+        }
+    }
+    // The probes and the viewer's own files stay open: they hold no data.
+    for uri in ["/healthz", "/readyz", "/", "/ui/app.js"] {
+        assert_eq!(api.get(uri).await.status, StatusCode::OK, "{uri}");
+    }
+    // A cookie never authorises a change: a browser sends it with forged requests too.
+    let r = api
+        .call(
+            Request::delete(format!("/v1/captures/{id}"))
+                .header(header::COOKIE, format!("rigd_token={cookie}"))
+                .body(Body::empty())
+                .unwrap(),
+        )
+        .await;
+    assert_eq!(r.status, StatusCode::UNAUTHORIZED);
+    assert!(api.sched.store().get(&id).is_ok());
+}
+
+#[tokio::test]
 async fn bodies_past_the_limits_are_413() {
     let (s, r) = fakes();
     let opts = HttpOptions {

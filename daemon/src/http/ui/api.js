@@ -22,8 +22,9 @@ export async function errorOf(r) {
 }
 
 /**
- * One request. Mutating requests carry the session's token; a 401 asks for a token once
- * and retries; every other refusal is an ApiError with the API's code and message.
+ * One request. Mutating requests carry the session's token (reads carry its cookie, for a
+ * rig that protects them); a 401 asks for a token once and retries; every other refusal
+ * is an ApiError with the API's code and message.
  */
 export async function api(method, path, opts) {
   opts = opts || {};
@@ -43,8 +44,9 @@ export async function api(method, path, opts) {
     const r = await fetch(path, { method, headers, body });
     if (r.ok) return r;
     const e = await errorOf(r);
-    if (r.status === 401 && mutating && attempt === 0) {
-      const t = await askToken(token ? 'The rig refused the token: ' + e.message : 'This rig needs an access token to ' + (method === 'DELETE' ? 'delete' : 'start') + ' work.');
+    if (r.status === 401 && attempt === 0) {
+      const what = !mutating ? 'show its captures' : method === 'DELETE' ? 'delete' : 'start work';
+      const t = await askToken(token ? 'The rig refused the token: ' + e.message : 'This rig needs an access token to ' + what + '.');
       if (t) continue;
       throw new ApiError(401, e.code, 'Refused: this rig needs an access token (' + e.message + ').');
     }
@@ -67,7 +69,13 @@ export function askToken(reason) {
       dlg.removeEventListener('close', onClose);
       $('#token-cancel').removeEventListener('click', onCancel);
       if (dlg.open) dlg.close();
-      if (value) sessionStorage.setItem(TOKEN_KEY, value);
+      if (value) {
+        sessionStorage.setItem(TOKEN_KEY, value);
+        // For what cannot send a header (images, the event stream) when reads are
+        // protected; the API never takes it for a change.
+        document.cookie = 'rigd_token=' + encodeURIComponent(value) + '; path=/; SameSite=Strict';
+        if (source && source.readyState === EventSource.CLOSED) openEvents();
+      }
       resolve(value || null);
     };
     const onClose = () => done(dlg.returnValue === 'ok' ? input.value.trim() : null);

@@ -1,6 +1,7 @@
 // rigd's viewer: a single page over the HTTP API (/v1), no framework, no build step.
 // Pages (hash routes): #/ rig, #/capture, #/captures, #/captures/{id}, #/reconstruct.
-// The page never weakens the API: it sends the bearer token only with mutating requests,
+// The page never weakens the API: it sends the bearer token only with mutating requests
+// (reads carry it as a same-site cookie, which only a rig with protect_reads looks at),
 // asks for it once per browser session when the API answers 401, and shows every refusal.
 import { $, el } from './dom.js';
 import { guarded, leave, openEvents } from './api.js';
