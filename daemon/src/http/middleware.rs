@@ -73,7 +73,8 @@ pub(super) async fn auth(State(st): State<AppState>, req: Request, next: Next) -
         return next.run(req).await;
     };
     let changes = mutating(req.method());
-    if !changes && !(st.options().protect_reads && !open_to_read(req.uri().path())) {
+    let guarded = changes || (st.options().protect_reads && !open_to_read(req.uri().path()));
+    if !guarded {
         return next.run(req).await;
     }
     let given = match bearer(req.headers()) {
