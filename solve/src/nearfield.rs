@@ -100,8 +100,8 @@ pub struct Round {
     /// Mean depth over the mask after the round, millimetres.
     pub mean_depth_mm: f64,
     /// Mean relative residual of a Lambertian fit under the round's lighting (the quantity
-    /// the distance fit minimises).
-    pub residual: f64,
+    /// the distance fit minimises); none when no pixel could be fitted (a dark stack).
+    pub residual: Option<f64>,
 }
 
 /// What the near-field alternation did.
@@ -273,7 +273,7 @@ pub fn reconstruct_from(
         report.rounds.push(Round {
             change_deg: if change.is_finite() { change } else { 0.0 },
             mean_depth_mm: mean_over(&depth, mask),
-            residual: lambertian_residual(stack, rig, &depth, 1.0),
+            residual: Some(lambertian_residual(stack, rig, &depth, 1.0)).filter(|r| r.is_finite()),
         });
         last = Some(n.clone());
         normals = Some(n);

@@ -55,13 +55,25 @@ fn solver_schema() -> Value {
 fn id_param() -> Value {
     json!({ "name": "id", "in": "path", "required": true,
             "description": "Capture id: 1-64 of A-Z a-z 0-9 - _, starting with a letter or digit.",
-            "schema": { "type": "string", "pattern": "^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$" } })
+            "schema": { "type": "string", "pattern": ID_PATTERN } })
 }
 
+/// What a file route answers: a JSON document (an object) or bytes.
 fn binary(media: &str, description: &str) -> Value {
-    json!({ "200": { "description": description,
-                     "content": { media: { "schema": { "type": "string", "contentEncoding": "binary" } } } } })
+    let schema = if media == "application/json" {
+        json!({ "type": "object" })
+    } else {
+        json!({ "type": "string", "contentEncoding": "binary" })
+    };
+    json!({ "200": { "description": description, "content": { media: { "schema": schema } } } })
 }
+
+/// The pattern of a capture id (`CaptureId`).
+const ID_PATTERN: &str = "^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$";
+/// The pattern of a tag (`validate_tag`).
+const TAG_PATTERN: &str = "^[A-Za-z0-9._-]{1,64}$";
+/// Three numbers, `x,y,z`.
+const VECTOR_PATTERN: &str = "^-?[0-9]+(\\.[0-9]+)?,-?[0-9]+(\\.[0-9]+)?,-?[0-9]+(\\.[0-9]+)?$";
 
 fn op(summary: &str, mut responses: Map<String, Value>, extra: &[u16]) -> Value {
     responses.extend(errors(extra));
@@ -120,13 +132,13 @@ pub fn document() -> Value {
         &[400],
     );
     list["parameters"] = json!([
-        { "name": "tag", "in": "query", "schema": { "type": "string" } },
+        { "name": "tag", "in": "query", "schema": { "type": "string", "pattern": TAG_PATTERN } },
         { "name": "since", "in": "query", "description": "RFC 3339 UTC time; captures created at or after it.",
           "schema": { "type": "string", "format": "date-time" } },
         { "name": "state", "in": "query", "schema": { "$ref": "#/components/schemas/State" } },
         { "name": "limit", "in": "query", "schema": { "type": "integer", "minimum": 1, "maximum": 1000, "default": 50 } },
         { "name": "cursor", "in": "query", "description": "From the previous page's next.",
-          "schema": { "type": "string" } }
+          "schema": { "type": "string", "minLength": 1 } }
     ]);
     paths.insert(
         "/v1/captures".into(),
@@ -238,7 +250,7 @@ pub fn document() -> Value {
         "image/png",
     );
     relight["parameters"] = json!([id_param(),
-        { "name": "light", "in": "query", "schema": { "type": "string" },
+        { "name": "light", "in": "query", "schema": { "type": "string", "pattern": VECTOR_PATTERN },
           "description": "x,y,z toward the light (x right, y up, z toward the camera); default 0,0,1." },
         { "name": "azimuth_deg", "in": "query", "schema": { "type": "number" },
           "description": "Instead of light: from +x toward +y, with elevation_deg." },
@@ -302,7 +314,7 @@ pub fn document() -> Value {
             "mask.png": { "type": "string", "contentEncoding": "binary" },
             "dark.png": { "type": "string", "contentEncoding": "binary" },
             "solver": solver_schema(),
-            "tag": { "type": "string" } } } } } });
+            "tag": { "type": "string", "pattern": TAG_PATTERN } } } } } });
     paths.insert(
         "/v1/reconstructions".into(),
         json!({ "post": secured(upload) }),
@@ -311,12 +323,17 @@ pub fn document() -> Value {
     let mut events = op(
         "Server-sent events: state changes, frames, deletions; lagged when this stream missed some.",
         json!({ "200": { "description": "An event stream; each event's name is its type.",
-                         "content": { "text/event-stream": { "schema": { "$ref": "#/components/schemas/Event" } } } } })
+                         "content": { "text/event-stream": { "schema": {
+                             "description": "One message: its event name and its data, an Event as JSON.",
+                             "type": "object", "required": ["event", "data"], "properties": {
+                                 "event": { "type": "string", "enum": ["state", "frame", "deleted", "lagged"] },
+                                 "data": { "type": "string", "contentMediaType": "application/json",
+                                           "contentSchema": { "$ref": "#/components/schemas/Event" } } } } } } } })
         .as_object().cloned().unwrap_or_default(),
         &[400],
     );
     events["parameters"] = json!([{ "name": "capture", "in": "query", "description": "Only this capture's events.",
-                                    "schema": { "type": "string" } }]);
+                                    "schema": { "type": "string", "pattern": ID_PATTERN } }]);
     paths.insert("/v1/events".into(), json!({ "get": events }));
 
     paths.insert(
@@ -367,14 +384,15 @@ pub fn document() -> Value {
                 "State": { "type": "string",
                            "enum": ["queued", "capturing", "captured", "reconstructing", "done", "failed"] },
                 "CaptureRequest": { "type": "object", "additionalProperties": false, "properties": {
-                    "lights": { "type": "array", "items": { "type": "integer", "minimum": 0 },
-                                "description": "LEDs in order; all when left out." },
+                    "lights": { "type": "array", "items": { "type": "integer", "minimum": 0, "maximum": 65535 },
+                                "minItems": 1, "maxItems": 256, "uniqueItems": true,
+                                "description": "LEDs in order (those this rig has: GET /v1/rig); all when left out." },
                     "exposure_us": { "type": "integer", "minimum": 1, "maximum": 10000000 },
                     "pose": { "type": "object", "required": ["position", "orientation"], "properties": {
                         "position": { "type": "array", "items": { "type": "number" }, "minItems": 3, "maxItems": 3 },
                         "orientation": { "type": "array", "items": { "type": "number" }, "minItems": 4, "maxItems": 4,
                                          "description": "qx qy qz qw, unit length" } } },
-                    "tag": { "type": "string", "pattern": "^[A-Za-z0-9._-]{1,64}$" },
+                    "tag": { "type": "string", "pattern": TAG_PATTERN },
                     "solver": solver_schema(),
                     "reconstruct": { "type": "boolean", "default": true },
                     "inspect": { "type": "boolean",

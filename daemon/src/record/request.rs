@@ -57,6 +57,12 @@ impl CaptureRequest {
     /// an unknown one is [`RequestError::Invalid`], not a malformed request.
     pub fn from_json(body: &[u8]) -> Result<CaptureRequest, RequestError> {
         let value: serde_json::Value = serde_json::from_slice(body)?;
+        // serde would take a struct from an array of its fields in order, too.
+        if !value.is_object() {
+            return Err(RequestError::Json(serde::de::Error::custom(
+                "a capture request is a JSON object",
+            )));
+        }
         if let Some(serde_json::Value::String(name)) = value.get("solver") {
             name.parse::<SolverKind>()
                 .map_err(|e| InvalidRequest::new("solver", e.to_string()))?;
@@ -199,6 +205,10 @@ mod tests {
             br#"{"tagg":"x"}"#,
             b"{",
             br#"{"exposure_us":-1}"#,
+            // Found by schemathesis: serde reads a struct from an array of its fields.
+            b"[null, null]",
+            b"[]",
+            b"3",
         ] {
             assert!(
                 matches!(CaptureRequest::from_json(shape), Err(RequestError::Json(_))),

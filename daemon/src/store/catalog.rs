@@ -125,7 +125,7 @@ impl Catalog {
                 meta.tag,
                 meta.state.as_str(),
                 meta.timings.created.unix_ms(),
-                json(meta),
+                json(meta)?,
             ],
         )?;
         Ok(n == 1)
@@ -141,7 +141,7 @@ impl Catalog {
                 meta.tag,
                 meta.state.as_str(),
                 meta.timings.created.unix_ms(),
-                json(meta),
+                json(meta)?,
             ],
         )?;
         Ok(())
@@ -259,8 +259,9 @@ impl Catalog {
     }
 }
 
-fn json(meta: &CaptureMeta) -> String {
-    serde_json::to_string(meta).expect("CaptureMeta serialises")
+fn json(meta: &CaptureMeta) -> Result<String> {
+    let v = meta.to_checked_json(false)?;
+    Ok(String::from_utf8(v).expect("serde_json writes UTF-8"))
 }
 
 #[cfg(test)]

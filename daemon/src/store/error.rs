@@ -48,6 +48,15 @@ pub enum Error {
         /// The parser's error.
         source: serde_json::Error,
     },
+    /// A record that would not read back, so it was not written: JSON has no NaN or
+    /// infinity (serde_json writes `null`), and a plain number refuses `null`.
+    #[error("capture {id}: its record would not read back, so it was not written: {source}")]
+    Unrecordable {
+        /// The capture.
+        id: CaptureId,
+        /// Why it would not read back.
+        source: serde_json::Error,
+    },
     /// The stack could not be written.
     #[error(transparent)]
     Stack(#[from] rig_diligent::Error),

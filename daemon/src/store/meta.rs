@@ -162,6 +162,23 @@ pub struct CaptureMeta {
 }
 
 impl CaptureMeta {
+    /// This record as JSON (`pretty` for `meta.json`), checked to read back: a row or
+    /// `meta.json` that cannot be read would make the capture unreachable, and serde_json
+    /// writes a NaN or an infinity as `null`, which a plain number field then refuses.
+    pub(crate) fn to_checked_json(&self, pretty: bool) -> Result<Vec<u8>, super::Error> {
+        let v = if pretty {
+            serde_json::to_vec_pretty(self)
+        } else {
+            serde_json::to_vec(self)
+        }
+        .expect("CaptureMeta serialises");
+        serde_json::from_slice::<CaptureMeta>(&v).map_err(|source| super::Error::Unrecordable {
+            id: self.id.clone(),
+            source,
+        })?;
+        Ok(v)
+    }
+
     /// A queued capture.
     pub fn new(id: CaptureId, request: CaptureRequest, trigger: Trigger, at: Timestamp) -> Self {
         let mut versions = BTreeMap::new();

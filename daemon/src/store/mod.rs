@@ -194,7 +194,7 @@ impl Store {
     pub fn save(&self, meta: &CaptureMeta) -> Result<()> {
         let dir = self.folder_of(&meta.id);
         if dir.is_dir() {
-            atomic::replace_file(&dir, META_FILE, &meta_json(meta))?;
+            atomic::replace_file(&dir, META_FILE, &meta_json(meta)?)?;
         }
         self.catalog().put(meta)
     }
@@ -248,7 +248,7 @@ impl Store {
                 height: stack.height(),
                 dark: stack.dark.is_some(),
             });
-            fs::write(tmp.join(META_FILE), meta_json(meta))
+            fs::write(tmp.join(META_FILE), meta_json(meta)?)
                 .map_err(|e| Error::io(tmp.join(META_FILE), e))?;
             atomic::sync_tree(&tmp)?;
             fs::rename(&tmp, &target).map_err(|e| Error::io(&target, e))?;
@@ -366,10 +366,10 @@ impl Store {
     }
 }
 
-fn meta_json(meta: &CaptureMeta) -> Vec<u8> {
-    let mut v = serde_json::to_vec_pretty(meta).expect("CaptureMeta serialises");
+fn meta_json(meta: &CaptureMeta) -> Result<Vec<u8>> {
+    let mut v = meta.to_checked_json(true)?;
     v.push(b'\n');
-    v
+    Ok(v)
 }
 
 fn create_private_dir(d: &Path) -> Result<()> {

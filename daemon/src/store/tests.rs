@@ -131,7 +131,7 @@ fn capture_killed_mid_write_is_reported_failed_and_not_served() {
         let mut c_done = c.clone();
         c_done.state = CaptureState::Done;
         let c_dir = store.folder(&c.id).unwrap().unwrap();
-        atomic::replace_file(&c_dir, META_FILE, &meta_json(&c_done)).unwrap();
+        atomic::replace_file(&c_dir, META_FILE, &meta_json(&c_done).unwrap()).unwrap();
         (a.id, b.id, c.id, done)
     };
     let (store, report) = Store::open(d.path()).unwrap();
@@ -360,4 +360,33 @@ fn bad_rows_and_unreadable_folders_are_set_aside_and_the_store_opens() {
     // Once set aside, the next start is clean.
     let (_, again) = Store::open(d.path()).unwrap();
     assert!(again.is_clean(), "{again:?}");
+}
+
+#[test]
+fn a_record_that_would_not_read_back_is_refused_and_the_last_one_stays() {
+    let d = tempfile::tempdir().unwrap();
+    let (store, _) = Store::open(d.path()).unwrap();
+    let good = finished(&store, "nan");
+    // JSON has no NaN: serde_json writes null, which a plain number refuses on reading.
+    // Found by schemathesis through a near-field residual of a dark stack.
+    let mut bad = good.clone();
+    bad.quality.ground_truth = Some(GroundTruthError {
+        pixels: 1,
+        mean_deg: f64::NAN,
+        median_deg: 0.0,
+        under_10: 0.0,
+        under_20: 0.0,
+        depth_rms_mm: None,
+        depth_shape_rms_mm: None,
+        depth_offset_mm: None,
+    });
+    let e = store.save(&bad).unwrap_err();
+    assert!(matches!(e, Error::Unrecordable { .. }), "{e:?}");
+    assert!(e.to_string().contains("would not read back"), "{e}");
+    // Neither the row nor meta.json changed, and both still read.
+    assert_eq!(store.get(&good.id).unwrap(), good);
+    drop(store);
+    let (store, report) = Store::open(d.path()).unwrap();
+    assert!(report.quarantined.is_empty(), "{report:?}");
+    assert_eq!(store.get(&good.id).unwrap(), good);
 }

@@ -258,3 +258,29 @@ fn a_start_depth_lights_every_pixel_from_there() {
         .to_string();
     assert!(e.contains("near lighting"), "{e}");
 }
+
+#[test]
+fn a_dark_stack_has_no_residual_and_its_report_reads_back() {
+    // Every frame black (an exposure far too short): no pixel can be fitted, so a round
+    // has no residual. It was an infinity, which JSON writes as null and a number field
+    // then refuses: the capture's record could not be read back.
+    let mut stack = render("lambertian-sphere", 32).stack;
+    for f in &mut stack.frames {
+        f.fill(0.0);
+    }
+    let r = nearfield::reconstruct(
+        &Classical::least_squares(),
+        &stack,
+        &lighting(Lighting::Near),
+    )
+    .unwrap();
+    assert!(!r.report.rounds.is_empty());
+    assert!(
+        r.report.rounds.iter().all(|r| r.residual.is_none()),
+        "{:?}",
+        r.report
+    );
+    let json = serde_json::to_string(&r.report).unwrap();
+    let back: nearfield::Report = serde_json::from_str(&json).unwrap();
+    assert_eq!(back, r.report);
+}
