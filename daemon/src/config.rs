@@ -366,6 +366,19 @@ impl Config {
     }
 }
 
+impl Config {
+    /// The configuration a file's text gives over the defaults, checked as
+    /// [`Config::resolve`] checks a file, without the environment, flags or the files it
+    /// names (a token file is not read): for tools that check a file, and the fuzzer.
+    pub fn from_file_text(text: &str, path: &Path) -> Result<Config, ConfigError> {
+        let mut cfg = Config::defaults(&|_| None);
+        let layer = parse_file(text, path)?;
+        layer.check(&|k| format!("{}: {k}", path.display()))?;
+        layer.apply(&mut cfg, &mut None);
+        Ok(cfg)
+    }
+}
+
 fn parse_file(text: &str, path: &Path) -> Result<Layer, ConfigError> {
     toml::from_str(text).map_err(|e| ConfigError::File {
         path: path.to_owned(),

@@ -383,19 +383,21 @@ pub fn document() -> Value {
                         "code": { "type": "string" }, "message": { "type": "string" } } } } },
                 "State": { "type": "string",
                            "enum": ["queued", "capturing", "captured", "reconstructing", "done", "failed"] },
-                "CaptureRequest": { "type": "object", "additionalProperties": false, "properties": {
-                    "lights": { "type": "array", "items": { "type": "integer", "minimum": 0, "maximum": 65535 },
+                "CaptureRequest": { "type": "object", "additionalProperties": false,
+                    "description": "Every field is optional; null is the same as leaving it out.",
+                    "properties": {
+                    "lights": { "type": ["array", "null"], "items": { "type": "integer", "minimum": 0, "maximum": 65535 },
                                 "minItems": 1, "maxItems": 256, "uniqueItems": true,
                                 "description": "LEDs in order (those this rig has: GET /v1/rig); all when left out." },
-                    "exposure_us": { "type": "integer", "minimum": 1, "maximum": 10000000 },
-                    "pose": { "type": "object", "required": ["position", "orientation"], "properties": {
+                    "exposure_us": { "type": ["integer", "null"], "minimum": 1, "maximum": 10000000 },
+                    "pose": { "type": ["object", "null"], "required": ["position", "orientation"], "properties": {
                         "position": { "type": "array", "items": { "type": "number" }, "minItems": 3, "maxItems": 3 },
                         "orientation": { "type": "array", "items": { "type": "number" }, "minItems": 4, "maxItems": 4,
                                          "description": "qx qy qz qw, unit length" } } },
-                    "tag": { "type": "string", "pattern": TAG_PATTERN },
-                    "solver": solver_schema(),
+                    "tag": { "type": ["string", "null"], "pattern": TAG_PATTERN },
+                    "solver": { "anyOf": [solver_schema(), { "type": "null" }] },
                     "reconstruct": { "type": "boolean", "default": true },
-                    "inspect": { "type": "boolean",
+                    "inspect": { "type": ["boolean", "null"],
                                  "description": "Albedo, gradient, curvature, relief and defects beside the normals; default: the daemon's [inspection] enabled." } } },
                 "Capture": { "type": "object", "description": "The capture's meta.json with links.",
                     "required": ["id", "state", "timings", "links"], "properties": {

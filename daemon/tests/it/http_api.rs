@@ -142,6 +142,31 @@ async fn a_capture_goes_to_done_and_serves_its_files() {
     );
 }
 
+/// An archive whose client has the answer's head and reads its body slowly: the stream
+/// holds its files and its slot until the body is read or dropped.
+async fn held_archive(api: &Api, uri: &str) -> axum::response::Response {
+    let slow = api
+        .router()
+        .oneshot(Request::get(uri).body(Body::empty()).unwrap())
+        .await
+        .unwrap();
+    assert_eq!(slow.status(), StatusCode::OK);
+    slow
+}
+
+/// `GET uri` is `429 busy` with `Retry-After`; its message.
+async fn busy(api: &Api, uri: &str) -> String {
+    let r = api.get(uri).await;
+    assert_eq!(
+        (r.status, r.code().as_str()),
+        (StatusCode::TOO_MANY_REQUESTS, "busy"),
+        "{:?}",
+        r.json()
+    );
+    assert!(r.header(header::RETRY_AFTER).is_some());
+    r.json()["error"]["message"].as_str().unwrap().to_owned()
+}
+
 #[tokio::test]
 async fn archives_streaming_at_once_are_bounded() {
     let (seq, rec) = fakes();
@@ -153,20 +178,8 @@ async fn archives_streaming_at_once_are_bounded() {
     let id = api.capture("{}").await;
     api.finished(&id).await;
     let uri = format!("/v1/captures/{id}/archive.tar");
-    // A client that has the answer's head and reads its body slowly: the stream holds its
-    // files, and its slot.
-    let slow = api
-        .router()
-        .oneshot(Request::get(&uri).body(Body::empty()).unwrap())
-        .await
-        .unwrap();
-    assert_eq!(slow.status(), StatusCode::OK);
-    let r = api.get(&uri).await;
-    assert_eq!(
-        (r.status, r.code().as_str()),
-        (StatusCode::TOO_MANY_REQUESTS, "busy")
-    );
-    assert!(r.header(header::RETRY_AFTER).is_some());
+    let slow = held_archive(&api, &uri).await;
+    busy(&api, &uri).await;
     // Read to the end (or dropped), the stream gives its slot back.
     let body = http_body_util::BodyExt::collect(slow.into_body())
         .await
@@ -197,20 +210,8 @@ async fn files_that_archives_hold_open_are_bounded() {
     let id = api.capture(r#"{"lights":[1,2]}"#).await;
     api.finished(&id).await;
     let uri = format!("/v1/captures/{id}/archive.tar");
-    let slow = api
-        .router()
-        .oneshot(Request::get(&uri).body(Body::empty()).unwrap())
-        .await
-        .unwrap();
-    assert_eq!(slow.status(), StatusCode::OK);
-    let r = api.get(&uri).await;
-    assert_eq!(
-        (r.status, r.code().as_str()),
-        (StatusCode::TOO_MANY_REQUESTS, "busy"),
-        "{:?}",
-        r.json()
-    );
-    let message = r.json()["error"]["message"].as_str().unwrap().to_owned();
+    let slow = held_archive(&api, &uri).await;
+    let message = busy(&api, &uri).await;
     assert!(message.contains(&format!("needs {files}")), "{message}");
     drop(slow);
     assert_eq!(api.get(&uri).await.status, StatusCode::OK);
