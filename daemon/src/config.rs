@@ -29,6 +29,7 @@
 //! | `[remote]` | none (the network runs in-process); `url`, `model` (`mtpscnn`), `version`, `timeout` (`30s`), `token`, `token_file`, `ca`, `encoding` (`binary`, `json`), `fallback` (`local`, `ls`, `robust`, `none`) | `RIGD_REMOTE_TOKEN` (the token) | |
 //! | `[robot]` | any address, 16 connections, 15 min idle; `allow` (addresses, CIDR networks), `max_connections`, `idle_timeout` | | |
 //! | `[sim_camera]` | orthographic, 96 px, rig16 at 78 mm; `projection`, `distance_mm`, `focal_px`, `size` | | |
+//! | `[sim_faults]` | no faults; `seed`, `serial_every`, `unplug_every`, `unplug_for` (`500ms`), `camera_every`, `camera_hang` (`3s`) | | |
 //!
 //! `calibration` is a folder holding `light_directions.txt` and `light_intensities.txt`
 //! (what `rigd calibrate lights` and `rigd calibrate intensities` write), or one light file
@@ -114,6 +115,8 @@ pub struct Config {
     pub inspection: InspectionConfig,
     /// The simulated camera (`camera = sim`): projection, distance, focal length, size.
     pub sim_camera: SimCameraSettings,
+    /// Faults the simulated rig injects by itself (soak tests).
+    pub sim_faults: crate::hw::sim_faults::SimFaults,
     /// The robot line server: who may connect, how many, how long idle.
     pub robot: RobotConfig,
     /// Which finished captures are deleted, by age or count.
@@ -261,6 +264,7 @@ impl Config {
             scene: DEFAULT_SCENE.to_owned(),
             inspection: InspectionConfig::default(),
             sim_camera: SimCameraSettings::default(),
+            sim_faults: Default::default(),
             robot: RobotConfig::default(),
             retention: RetentionPolicy::default(),
             remote: None,

@@ -194,6 +194,46 @@ fn injected_faults() {
 }
 
 #[test]
+fn on_time_is_the_longest_unbroken_lit_spell() {
+    let mut config = rig_sim::controller::Config::new(rig_proto::board::SIMULATOR, 16);
+    config.watchdog_ms = 150;
+    let sim = SimController::spawn_with(config).unwrap();
+    let watch = sim.on_time();
+    assert_eq!(watch.longest(), Duration::ZERO);
+    let mut host = Host::open(&sim);
+    let on = |host: &mut Host, led: u8| {
+        host.ok(Command::SetLed {
+            led: rig_proto::Led::new(led),
+            level: 5,
+        })
+    };
+    on(&mut host, 3);
+    std::thread::sleep(Duration::from_millis(60));
+    // An LED lit now counts up to now.
+    assert!(watch.longest() >= Duration::from_millis(55));
+    host.ok(Command::AllOff);
+    let short = watch.longest();
+    assert!(
+        (Duration::from_millis(55)..Duration::from_millis(150)).contains(&short),
+        "{short:?}"
+    );
+    // A host that goes quiet: the LED stays lit until the watchdog, and no longer.
+    on(&mut host, 4);
+    std::thread::sleep(Duration::from_millis(600));
+    assert!(sim.lit().is_empty(), "the watchdog turned LED 4 off");
+    let long = watch.longest();
+    assert!(
+        (Duration::from_millis(140)..Duration::from_millis(400)).contains(&long),
+        "{long:?}"
+    );
+    // Powering down ends every lit spell.
+    on(&mut host, 5);
+    drop(sim);
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(watch.longest(), long);
+}
+
+#[test]
 fn a_stall_lets_the_watchdog_fire() {
     let mut config = rig_sim::controller::Config::new(rig_proto::board::SIMULATOR, 16);
     config.watchdog_ms = 100;

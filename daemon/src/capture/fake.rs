@@ -27,6 +27,7 @@ pub struct FakeSequencer {
     gate: Option<Arc<Semaphore>>,
     fail_on: Vec<usize>,
     hang_on: Vec<usize>,
+    down: Arc<Mutex<Option<String>>>,
     calls: AtomicUsize,
     lit: Arc<AtomicBool>,
     running: Arc<AtomicUsize>,
@@ -62,6 +63,7 @@ impl FakeSequencer {
             gate: None,
             fail_on: Vec::new(),
             hang_on: Vec::new(),
+            down: Arc::default(),
             calls: AtomicUsize::new(0),
             lit: Arc::new(AtomicBool::new(false)),
             running: Arc::new(AtomicUsize::new(0)),
@@ -106,6 +108,11 @@ impl FakeSequencer {
         self
     }
 
+    /// A handle that takes the fake rig down (`Some(why)`) and brings it back (`None`).
+    pub fn down_switch(&self) -> Arc<Mutex<Option<String>>> {
+        self.down.clone()
+    }
+
     /// Captures started so far.
     pub fn calls(&self) -> usize {
         self.calls.load(Ordering::SeqCst)
@@ -145,6 +152,10 @@ pub fn sphere(h: usize, w: usize) -> (NormalMap, Array2<bool>) {
 
 #[async_trait::async_trait]
 impl Sequencer for FakeSequencer {
+    fn down(&self) -> Option<String> {
+        self.down.lock().expect("fake down switch").clone()
+    }
+
     fn check(&self, request: &CaptureRequest) -> Result<(), InvalidRequest> {
         if let Some(l) = request
             .lights

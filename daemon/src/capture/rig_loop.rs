@@ -31,6 +31,43 @@ pub(super) async fn run(sh: Arc<Shared>) {
     }
 }
 
+/// How often a capture waiting for the rig looks again.
+const RIG_POLL: std::time::Duration = std::time::Duration::from_millis(50);
+
+/// Waits while the rig is down ([`super::Sequencer::down`]: an unplugged LED controller
+/// coming back), up to `deadline`, so that the captures queued behind the one it cut off
+/// wait for it rather than fail one after another.
+async fn wait_for_rig(
+    sh: &Arc<Shared>,
+    meta: &crate::store::CaptureMeta,
+    cancel: &tokio_util::sync::CancellationToken,
+    deadline: Instant,
+) -> Result<(), Failure> {
+    let Some(mut why) = sh.sequencer().down() else {
+        return Ok(());
+    };
+    tracing::info!(id = %meta.id, why, "waiting for the rig");
+    loop {
+        if Instant::now() >= deadline {
+            return Err(Failure::new(
+                FailureKind::Sequencer,
+                format!(
+                    "the rig stayed down for the capture timeout ({}): {why}",
+                    humantime::format_duration(sh.options().capture_timeout)
+                ),
+            ));
+        }
+        tokio::select! {
+            _ = cancel.cancelled() => return Err(sh.stop_failure("while waiting for the rig")),
+            _ = tokio::time::sleep(RIG_POLL.min(deadline.saturating_duration_since(Instant::now()))) => {}
+        }
+        match sh.sequencer().down() {
+            None => return Ok(()),
+            Some(w) => why = w,
+        }
+    }
+}
+
 enum End {
     Finished(Box<Result<Result<Captured, BoxError>, tokio::task::JoinError>>),
     TimedOut,
@@ -53,16 +90,21 @@ async fn capture_one(sh: &Arc<Shared>, job: Job, slot: OwnedSemaphorePermit) {
         return;
     }
     let started = Instant::now();
+    let timeout = sh.options().capture_timeout;
+    if let Err(f) = wait_for_rig(sh, &meta, &cancel, started + timeout).await {
+        meta.timings.capture_ms = Some(started.elapsed().as_millis() as u64);
+        sh.fail(&mut meta, f).await;
+        return;
+    }
     let sink = FrameSink::new(meta.id.clone(), sh.events().clone());
     let sequencer = sh.sequencer().clone();
     let request = meta.request.clone();
     let mut handle = tokio::spawn(async move { sequencer.capture(&request, sink).await });
-    let timeout = sh.options().capture_timeout;
     let end = tokio::select! {
         biased;
         r = &mut handle => End::Finished(Box::new(r)),
         _ = cancel.cancelled() => End::Cancelled,
-        _ = tokio::time::sleep(timeout) => End::TimedOut,
+        _ = tokio::time::sleep_until(started + timeout) => End::TimedOut,
     };
     if !matches!(end, End::Finished(_)) {
         // Wait for the drop: the rig's LEDs are off before anything else uses it.

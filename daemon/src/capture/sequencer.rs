@@ -26,7 +26,7 @@ use crate::calib::mask::{MaskOptions, auto_mask};
 use crate::capture::{BoxError, Captured, FrameInfo, FrameSink, Sequencer};
 use crate::hw::camera::{Camera, CameraSettings, TriggerMode};
 use crate::hw::leds::{
-    Led, LedController, MAX_LEDS, MAX_STEPS, Outcome, Sequence, Step, StepEvent,
+    Health, Led, LedController, MAX_LEDS, MAX_STEPS, Outcome, Sequence, Step, StepEvent,
 };
 use crate::record::{CaptureRequest, InvalidRequest};
 
@@ -306,6 +306,14 @@ impl RigSequencer {
 
 #[async_trait::async_trait]
 impl Sequencer for RigSequencer {
+    fn down(&self) -> Option<String> {
+        match &*self.lights.health().borrow() {
+            Health::Connected(_) => None,
+            Health::Disconnected(why) => Some(format!("the LED controller is disconnected: {why}")),
+            Health::Closed => Some("the LED controller is closed".into()),
+        }
+    }
+
     fn check(&self, request: &CaptureRequest) -> Result<(), InvalidRequest> {
         let leds = self.leds_of(request)?;
         if leds.len() + 1 > MAX_STEPS {

@@ -224,6 +224,41 @@ async fn a_capture_past_its_timeout_fails_with_leds_off_and_the_next_one_runs() 
 }
 
 #[tokio::test(start_paused = true)]
+async fn captures_wait_for_a_rig_that_is_down_up_to_the_capture_timeout() {
+    let opts = SchedulerOptions {
+        capture_timeout: Duration::from_secs(5),
+        ..Default::default()
+    };
+    let r = rig(FakeSequencer::new(), FakeReconstructor::new(), opts);
+    let down = r.seq.down_switch();
+    *down.lock().unwrap() = Some("unplugged".into());
+    let mut a = r.sched.submit(tagged("a"), Trigger::Http).await.unwrap();
+    let mut b = r.sched.submit(tagged("b"), Trigger::Http).await.unwrap();
+    // Down for 3 s: nothing starts and nothing fails.
+    assert!(
+        tokio::time::timeout(Duration::from_secs(3), a.finished())
+            .await
+            .is_err()
+    );
+    assert_eq!(r.seq.calls(), 0);
+    *down.lock().unwrap() = None;
+    assert_eq!(a.finished().await.state, CaptureState::Done);
+    assert_eq!(b.finished().await.state, CaptureState::Done);
+    // Down past the timeout: failed, with the reason, the rig never asked.
+    *down.lock().unwrap() = Some("unplugged".into());
+    let mut c = r.sched.submit(tagged("c"), Trigger::Http).await.unwrap();
+    let pc = c.finished().await;
+    let e = pc.error.unwrap();
+    assert_eq!(e.kind, FailureKind::Sequencer);
+    assert!(
+        e.message.contains("stayed down") && e.message.contains("unplugged"),
+        "{}",
+        e.message
+    );
+    assert_eq!(r.seq.calls(), 2);
+}
+
+#[tokio::test(start_paused = true)]
 async fn a_failing_sequencer_fails_its_capture_and_the_scheduler_keeps_going() {
     let r = rig(
         FakeSequencer::new().fail_on(1),

@@ -31,6 +31,14 @@ pub trait Sequencer: Send + Sync + 'static {
         Ok(())
     }
 
+    /// Why the rig cannot start a capture now (its LED controller disconnected and
+    /// reconnecting), or `None` when it can. A capture waits while the rig is down, up to
+    /// the capture timeout, rather than failing at once: an unplugged controller that comes
+    /// back costs only the capture it cut off. Never down by default.
+    fn down(&self) -> Option<String> {
+        None
+    }
+
     /// Takes the stack for `request`: a dark frame (every LED off), then one frame per LED,
     /// in `request.lights` order (every LED of the rig when none), calling
     /// [`FrameSink::frame`] as each frame arrives (dark frame first).

@@ -18,14 +18,16 @@ use crate::capture::InspectionConfig;
 use crate::capture::retention::RetentionPolicy;
 use crate::hw::camera::sim::SimCameraSettings;
 use crate::hw::leds::gpio::GpioConfig;
+use crate::hw::sim_faults::SimFaults;
 use crate::infer::RemoteConfig;
 use rig_solve::SolverKind;
 
 /// Keys that only the file sets: tables.
-pub(super) const FILE_ONLY: [&str; 6] = [
+pub(super) const FILE_ONLY: [&str; 7] = [
     "gpio",
     "inspection",
     "sim_camera",
+    "sim_faults",
     "robot",
     "retention",
     "remote",
@@ -121,6 +123,8 @@ pub(super) struct Layer {
     /// File only: a table.
     sim_camera: Option<SimCameraSettings>,
     /// File only: a table.
+    sim_faults: Option<SimFaults>,
+    /// File only: a table.
     robot: Option<RobotConfig>,
     /// File only: a table.
     retention: Option<RetentionPolicy>,
@@ -174,6 +178,7 @@ impl Layer {
             gpio: None,
             inspection: None,
             sim_camera: None,
+            sim_faults: None,
             robot: None,
             retention: None,
             remote: None,
@@ -205,6 +210,7 @@ impl Layer {
             gpio: None,
             inspection: None,
             sim_camera: None,
+            sim_faults: None,
             robot: None,
             retention: None,
             remote: None,
@@ -255,6 +261,9 @@ impl Layer {
         if let Some(c) = &self.sim_camera {
             c.check().or_else(|m| bad("sim_camera", m))?;
         }
+        if let Some(f) = &self.sim_faults {
+            f.check().or_else(|m| bad("sim_faults", m))?;
+        }
         if let Some(r) = &self.robot {
             r.check().or_else(|m| bad("robot", m))?;
         }
@@ -294,6 +303,7 @@ impl Layer {
             scene,
             inspection,
             sim_camera,
+            sim_faults,
             robot,
             retention,
             remote,
@@ -324,6 +334,7 @@ impl Layer {
         set(&mut cfg.scene, scene);
         set(&mut cfg.inspection, inspection);
         set(&mut cfg.sim_camera, sim_camera);
+        set(&mut cfg.sim_faults, sim_faults);
         set(&mut cfg.robot, robot);
         set(&mut cfg.retention, retention);
         set(&mut cfg.remote, remote.map(Some));

@@ -370,6 +370,37 @@ fn the_inspection_table_enables_and_tunes_and_refuses_typos() {
 }
 
 #[test]
+fn the_sim_faults_table_sets_the_schedule_and_refuses_nonsense() {
+    assert!(!resolve(&[], &[]).unwrap().sim_faults.any());
+    let dir = tempfile::tempdir().unwrap();
+    let f = write(
+        &dir,
+        "f.toml",
+        "[sim_faults]\nseed = 3\nserial_every = \"2s\"\nunplug_every = \"1m\"\nunplug_for = \"250ms\"\n",
+    );
+    let c = resolve(&["--config", &f], &[]).unwrap().sim_faults;
+    assert!(c.any());
+    assert_eq!(
+        (c.seed, c.serial_every, c.unplug_for, c.camera_every),
+        (
+            3,
+            Some(Duration::from_secs(2)),
+            Some(Duration::from_millis(250)),
+            None
+        )
+    );
+    for (text, word) in [
+        ("[sim_faults]\nserial_every = \"1ms\"\n", "serial_every"),
+        ("[sim_faults]\ncamera_hang = \"2h\"\n", "camera_hang"),
+        ("[sim_faults]\nunplug = \"1s\"\n", "unplug"),
+    ] {
+        let f = write(&dir, "bad-f.toml", text);
+        let e = resolve(&["--config", &f], &[]).unwrap_err().to_string();
+        assert!(e.contains(word), "{text}: {e}");
+    }
+}
+
+#[test]
 fn the_sim_camera_table_picks_a_pinhole_and_refuses_nonsense() {
     use crate::hw::camera::sim::{Projection, SimCameraSettings};
     let c = resolve(&[], &[]).unwrap();
@@ -544,7 +575,7 @@ fn the_remote_table_names_the_server_and_the_environment_gives_its_token() {
 #[test]
 fn the_keys_are_layers_fields_and_the_docs_table_lists_each_once() {
     let keys = layer::keys();
-    assert_eq!(keys.len(), 26, "{keys:?}");
+    assert_eq!(keys.len(), 27, "{keys:?}");
     assert!(keys.contains(&"listen") && keys.contains(&"remote"));
     let doc = include_str!("../config.rs");
     let rows: Vec<&str> = doc

@@ -28,6 +28,7 @@ use crate::hw::camera::Camera;
 use crate::hw::camera::watch::WatchedCamera;
 use crate::hw::leds::LedController;
 use crate::hw::leds::port::PortSpec;
+use crate::hw::sim_faults::{FaultInjector, SimRigMetrics};
 use crate::prometheus::MetricsSource;
 
 /// A boxed future: what a [`Closer`] returns.
@@ -188,6 +189,8 @@ struct Parts {
     simulated: bool,
     /// Dropped after the LEDs are off at shutdown (the simulated controller, a fake camera).
     keep: Box<dyn std::any::Any + Send>,
+    /// The simulated rig's fault injector: stopped before the LEDs are turned off.
+    faults: Option<FaultInjector>,
 }
 
 fn assemble(parts: Parts, solvers: SolverSet, mut warnings: Vec<String>) -> Backends {
@@ -215,8 +218,10 @@ fn assemble(parts: Parts, solvers: SolverSet, mut warnings: Vec<String>) -> Back
     let lights = parts.lights;
     let input_lights = lights.clone();
     let keep = parts.keep;
+    let faults = parts.faults;
     let mut b = Backends::new(Arc::new(sequencer), solvers, Arc::new(info)).on_close(move || {
         Box::pin(async move {
+            drop(faults);
             if let Err(e) = lights.shutdown().await {
                 tracing::warn!(error = %e, "LED controller shutdown");
             }
@@ -249,16 +254,31 @@ fn mask_of(
 /// The simulated rig, with the simulated camera or aravis's fake GigE Vision camera.
 async fn simulated(config: &Config, solvers: SolverSet) -> anyhow::Result<Backends> {
     let mut warnings = Vec::new();
-    let (controller, camera, truth): SimParts = match &config.camera {
+    let (controller, camera, truth, sim_cam): SimParts = match &config.camera {
         CameraSpec::AravisSim => aravis_sim(&config.scene).await?,
         _ => {
             let rig = SimRig::start_with(&config.scene, &config.sim_camera, true).await?;
             let truth = rig.camera.ground_truth();
-            (rig.controller, rig.camera, truth)
+            (rig.controller, rig.camera.clone(), truth, Some(rig.camera))
         }
     };
+    let controller = Arc::new(controller);
     let port = controller.path().display().to_string();
     let lights = open_serial(&PortSpec::Path(controller.path().into()), &port).await?;
+    let faults = if config.sim_faults.any() {
+        warnings.push("the simulated rig injects faults ([sim_faults])".into());
+        Some(FaultInjector::start(
+            &config.sim_faults,
+            controller.clone(),
+            sim_cam,
+        )?)
+    } else {
+        None
+    };
+    let metrics = SimRigMetrics {
+        on_time: controller.on_time(),
+        faults: faults.as_ref().map(FaultInjector::counts),
+    };
     let mut calibration = sim::calibration_of(&truth);
     if let Some(path) = &config.calibration {
         let table = load_calibration(path, calibration.leds())?;
@@ -275,7 +295,7 @@ async fn simulated(config: &Config, solvers: SolverSet) -> anyhow::Result<Backen
         Some(&truth.mask),
     )?;
     tracing::info!(scene = %config.scene, size = crate::hw::camera::sim::SIZE, camera = %config.camera, "simulated rig up");
-    Ok(assemble(
+    let mut b = assemble(
         Parts {
             lights,
             camera,
@@ -288,16 +308,22 @@ async fn simulated(config: &Config, solvers: SolverSet) -> anyhow::Result<Backen
             port,
             simulated: true,
             keep: Box::new(controller),
+            faults,
         },
         solvers,
         warnings,
-    ))
+    );
+    b.metrics.push(Arc::new(metrics));
+    Ok(b)
 }
 
+/// The simulated controller, the camera, the ground truth and the simulated camera itself
+/// (none for aravis's fake camera).
 type SimParts = (
     rig_sim::controller::SimController,
     Arc<dyn Camera>,
     rig_sim::camera::GroundTruth,
+    Option<Arc<crate::hw::camera::sim::SimCam>>,
 );
 
 #[cfg(feature = "aravis")]
@@ -320,7 +346,7 @@ async fn aravis_sim(scene: &str) -> anyhow::Result<SimParts> {
     .context("starting aravis's fake GigE Vision camera on 127.0.0.1")?;
     camera.attach(&controller);
     let truth = camera.ground_truth();
-    Ok((controller, Arc::new(camera), truth))
+    Ok((controller, Arc::new(camera), truth, None))
 }
 
 #[cfg(not(feature = "aravis"))]
@@ -335,6 +361,9 @@ async fn hardware(
     lights: &LedsSpec,
     solvers: SolverSet,
 ) -> anyhow::Result<Backends> {
+    if config.sim_faults.any() {
+        bail!("sim_faults is for the simulated rig (lights = sim)");
+    }
     let Some(cal_path) = &config.calibration else {
         bail!(
             "real LEDs need a light calibration: calibration = DIR (light_directions.txt and \
@@ -377,6 +406,7 @@ async fn hardware(
             port,
             simulated: false,
             keep: Box::new(()),
+            faults: None,
         },
         solvers,
         Vec::new(),

@@ -132,3 +132,36 @@ async fn regions_crop_frames_and_ground_truth_and_bad_settings_are_refused() {
         );
     }
 }
+
+#[tokio::test]
+async fn lost_frames_leave_a_gap_and_a_hung_camera_times_out() {
+    let (cam, panel) = cam();
+    cam.configure(&CameraSettings::default()).await.unwrap();
+    cam.start().await.unwrap();
+    cam.lose_frames(1);
+    for i in [2, 3] {
+        panel.set(&led(i));
+        cam.software_trigger().await.unwrap();
+    }
+    // The first frame never comes; the second does, with the id after the lost one.
+    let f = cam.next_frame(Duration::from_secs(5)).await.unwrap();
+    assert_eq!(f.frame_id, 1);
+    let want = cam.sim().capture_with_levels(&led(3)).image;
+    assert!((&f.image - &want).iter().all(|d| d.abs() < 1e-6));
+    // Hung: triggers are taken, frames never come, until the hang is over.
+    cam.hang(Duration::from_millis(300));
+    cam.software_trigger().await.unwrap();
+    assert!(matches!(
+        cam.next_frame(Duration::from_millis(100)).await,
+        Err(CameraError::Timeout(_))
+    ));
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    cam.software_trigger().await.unwrap();
+    assert_eq!(
+        cam.next_frame(Duration::from_secs(5))
+            .await
+            .unwrap()
+            .frame_id,
+        3
+    );
+}

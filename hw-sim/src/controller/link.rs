@@ -59,6 +59,12 @@ impl LedOutputs for SimBoard {
         if let Some(l) = self.shared.levels.lock().expect("levels").get_mut(led) {
             *l = level;
         }
+        let now = Instant::now();
+        self.shared
+            .on_time
+            .lock()
+            .expect("on time")
+            .set(led, level, now);
     }
 }
 
@@ -227,5 +233,11 @@ pub(super) fn run(
     }
     // Powered off: dark.
     *shared.levels.lock().expect("levels") = [0; rig_proto::MAX_LEDS];
+    let now = Instant::now();
+    let mut on_time = shared.on_time.lock().expect("on time");
+    for led in 0..rig_proto::MAX_LEDS {
+        on_time.set(led, 0, now);
+    }
+    drop(on_time);
     shared.trigger_high.store(false, Ordering::SeqCst);
 }

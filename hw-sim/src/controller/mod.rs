@@ -22,7 +22,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc;
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 pub use rig_firmware::{Config, Pulse};
 use rig_proto::MAX_LEDS;
@@ -54,6 +54,40 @@ struct Shared {
     tty: Mutex<Option<PathBuf>>,
     stop: AtomicBool,
     frames_out: AtomicU64,
+    on_time: Mutex<OnTime>,
+}
+
+/// How long LEDs stay lit: when each lit one went on, and the longest any stayed on.
+#[derive(Debug, Default)]
+struct OnTime {
+    since: [Option<Instant>; MAX_LEDS],
+    longest: Duration,
+}
+
+impl OnTime {
+    /// Follows `led` going to `level` at `now`.
+    fn set(&mut self, led: usize, level: u16, now: Instant) {
+        let Some(since) = self.since.get_mut(led) else {
+            return;
+        };
+        match (level > 0, *since) {
+            (true, None) => *since = Some(now),
+            (false, Some(t)) => {
+                self.longest = self.longest.max(now - t);
+                *since = None;
+            }
+            _ => {}
+        }
+    }
+
+    /// The longest any LED has been on, counting those lit now up to `now`.
+    fn longest(&self, now: Instant) -> Duration {
+        self.since
+            .iter()
+            .flatten()
+            .map(|&t| now - t)
+            .fold(self.longest, Duration::max)
+    }
 }
 
 impl Shared {
@@ -75,6 +109,27 @@ pub struct SimPanel(Arc<Shared>);
 impl LedPanel for SimPanel {
     fn levels(&self) -> Vec<u16> {
         self.0.levels.lock().expect("levels").to_vec()
+    }
+}
+
+/// Reads how long the simulated controller's LEDs stay lit ([`SimController::on_time`]).
+#[derive(Clone)]
+pub struct OnTimeWatch(Arc<Shared>);
+
+impl OnTimeWatch {
+    /// The longest any LED has stayed lit without a break, counting those lit now.
+    pub fn longest(&self) -> Duration {
+        self.0
+            .on_time
+            .lock()
+            .expect("on time")
+            .longest(Instant::now())
+    }
+}
+
+impl std::fmt::Debug for OnTimeWatch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_tuple("OnTimeWatch").field(&self.longest()).finish()
     }
 }
 
@@ -121,6 +176,7 @@ impl SimController {
             tty: Mutex::new(None),
             stop: AtomicBool::new(false),
             frames_out: AtomicU64::new(0),
+            on_time: Mutex::new(OnTime::default()),
         });
         let pty = link::Pty::open(&link)?;
         *shared.tty.lock().expect("tty") = Some(pty.tty.clone());
@@ -167,6 +223,12 @@ impl SimController {
     /// Whether the camera trigger line is high now.
     pub fn trigger_high(&self) -> bool {
         self.shared.trigger_high.load(Ordering::SeqCst)
+    }
+
+    /// The longest any LED has stayed lit without a break since the controller started,
+    /// counting LEDs lit now; independent of this handle's lifetime.
+    pub fn on_time(&self) -> OnTimeWatch {
+        OnTimeWatch(self.shared.clone())
     }
 
     /// A [`LedPanel`] for the simulated camera, independent of this handle's lifetime.

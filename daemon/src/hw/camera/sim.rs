@@ -121,6 +121,34 @@ pub struct SimCam {
     state: Mutex<State>,
     ready: Notify,
     trigger_line: AtomicBool,
+    faults: Mutex<CameraFaults>,
+}
+
+/// Faults asked for by [`SimCam::lose_frames`] and [`SimCam::hang`].
+#[derive(Debug, Default)]
+struct CameraFaults {
+    /// Frames still to lose.
+    lose: usize,
+    /// Every frame is lost until then.
+    hung_until: Option<std::time::Instant>,
+}
+
+impl CameraFaults {
+    /// Whether the frame taken now is lost.
+    fn take(&mut self) -> bool {
+        if self
+            .hung_until
+            .is_some_and(|t| std::time::Instant::now() < t)
+        {
+            return true;
+        }
+        self.hung_until = None;
+        if self.lose > 0 {
+            self.lose -= 1;
+            return true;
+        }
+        false
+    }
 }
 
 impl SimCam {
@@ -137,7 +165,21 @@ impl SimCam {
             }),
             ready: Notify::new(),
             trigger_line: AtomicBool::new(false),
+            faults: Mutex::new(CameraFaults::default()),
         })
+    }
+
+    /// Loses the next `n` frames: triggered and counted (a gap in the frame ids), never
+    /// delivered, as a dropped GigE Vision block.
+    pub fn lose_frames(&self, n: usize) {
+        self.faults.lock().expect("sim camera faults").lose += n;
+    }
+
+    /// Stops answering for `duration`: every frame triggered meanwhile is lost, so a reader
+    /// times out.
+    pub fn hang(&self, duration: Duration) {
+        self.faults.lock().expect("sim camera faults").hung_until =
+            Some(std::time::Instant::now() + duration);
     }
 
     /// Wires the simulated controller's trigger line to this camera: in hardware trigger
@@ -261,13 +303,15 @@ impl Camera for SimCam {
 
     async fn next_frame(&self, timeout: Duration) -> Result<Frame, CameraError> {
         let deadline = tokio::time::Instant::now() + timeout;
-        let (levels, roi, id) = loop {
+        let (levels, roi, id) = 'frame: loop {
             let notified = self.ready.notified();
             {
                 let mut st = self.state.lock().expect("sim camera state");
-                if let Some(levels) = st.queue.pop_front() {
+                while let Some(levels) = st.queue.pop_front() {
                     st.next_id += 1;
-                    break (levels, st.settings.roi, st.next_id - 1);
+                    if !self.faults.lock().expect("sim camera faults").take() {
+                        break 'frame (levels, st.settings.roi, st.next_id - 1);
+                    }
                 }
             }
             if tokio::time::timeout_at(deadline, notified).await.is_err() {
