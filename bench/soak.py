@@ -19,6 +19,12 @@ At the end, after a clean stop and one more start:
     nothing is left under `tmp/` or put in `quarantine/`;
   - the daemon logged no internal error and no panic, and stopped cleanly.
 
+Figures: `accepted` (by channel), `refused` (by answer), `followed` (the last state the
+clients saw of each accepted capture; `gone`: deleted by retention before it was seen
+final), `outcomes` (the catalogue at the end: retention keeps the newest 120 finished
+captures), `faults` (by kind, the daemon's and the script's), `uploads` (by variant and
+answer) and `longest_led_on_s`.
+
     python3 bench/soak.py --rigd target/release/rigd --seconds 900      # by hand
     python3 bench/soak.py --rigd target/debug/rigd --seconds 90         # CI
 
@@ -310,7 +316,7 @@ def tracker(port, ledger, stop):
     """Follows every accepted capture to its end, and the LEDs' longest lit spell."""
     while not stop.is_set():
         with ledger.lock:
-            open_ids = [c for c in ledger.accepted if ledger.final.get(c, ("",))[0] not in ("done", "failed")]
+            open_ids = [c for c in ledger.accepted if ledger.final.get(c, ("",))[0] not in ("done", "failed", "gone")]
         for cid in open_ids:
             try:
                 status, _, data = request(port, "GET", f"/v1/captures/{cid}", timeout=5)
@@ -324,7 +330,9 @@ def tracker(port, ledger, stop):
                     if m["state"] == "done":
                         ledger.seen_done.add(cid)
             elif status == 404:
-                ledger.problem(f"accepted capture {cid} is unknown")
+                # Unknown: lost, unless retention deleted it (checked at the end).
+                with ledger.lock:
+                    ledger.final[cid] = ("gone", None)
         scrape_leds(port, ledger)
         time.sleep(0.5)
 
@@ -446,10 +454,13 @@ def check(data, port, ledger, logfile):
             outcomes["done"] += 1
         else:
             problems.append(f"{cid} is still {state} after the stop")
+    # What retention deleted (the newest 120 finished captures are kept) is gone by design.
+    retained = set(re.findall(r"retention: deleted id=(\S+)", open(logfile, errors="replace").read()))
+    outcomes["deleted by retention"] = len(retained)
     for cid in ledger.accepted:
-        if cid not in listed:
+        if cid not in listed and cid not in retained:
             problems.append(f"{cid}, accepted over {ledger.accepted[cid]}, is not in the catalogue")
-    for cid in ledger.seen_done:
+    for cid in ledger.seen_done - retained:
         if listed.get(cid, {}).get("state") != "done":
             problems.append(f"{cid} was done and is now {listed.get(cid, {}).get('state')}")
     root = os.path.join(data, "captures")
@@ -544,6 +555,8 @@ def run(a, rigd, work, data, tmpfs):
     with open(config, "w") as f:
         f.write(f'solver = "ls"\nqueue_size = 8\nworkers = 2\nmin_free_bytes = {reserve}\n'
                 f'capture_timeout = "30s"\n'
+                # Keeps the disk from filling for good: the newest 120 finished captures.
+                f'[retention]\nmax_captures = 120\ninterval = "5s"\n'
                 f'[sim_faults]\nseed = {a.seed}\nserial_every = "1500ms"\nunplug_every = "25s"\n'
                 f'unplug_for = "400ms"\ncamera_every = "12s"\ncamera_hang = "2500ms"\n')
     logfile = os.path.join(work, "rigd.log")
@@ -589,7 +602,7 @@ def run(a, rigd, work, data, tmpfs):
     drain_end = time.time() + 180
     while time.time() < drain_end:
         with ledger.lock:
-            pending = [c for c in ledger.accepted if ledger.final.get(c, ("",))[0] not in ("done", "failed")]
+            pending = [c for c in ledger.accepted if ledger.final.get(c, ("",))[0] not in ("done", "failed", "gone")]
         if not pending:
             break
         time.sleep(1)
@@ -617,6 +630,8 @@ def run(a, rigd, work, data, tmpfs):
         "captures_listed": listed,
         "refused": {f"{c} {w}": n for (c, w), n in sorted(ledger.refused.items())},
         "outcomes": dict(sorted(outcomes.items())),
+        "followed": dict(sorted(Counter(
+            st if st != "failed" else f"failed: {kind}" for st, kind in ledger.final.values()).items())),
         "faults": {**dict(sorted(sim_faults.items())), **dict(sorted(ledger.faults.items()))},
         "uploads": {f"{v} {s}": n for (v, s), n in sorted(ledger.uploads.items())},
         "longest_led_on_s": round(ledger.longest_on, 3),

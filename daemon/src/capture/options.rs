@@ -17,7 +17,8 @@ pub struct SchedulerOptions {
     /// Whether captures are inspected unless their request says, and how.
     pub inspection: super::inspection::InspectionConfig,
     /// Free bytes the data directory must keep: a capture that would start with less is
-    /// refused before any LED fires ([`super::SubmitError::NoSpace`]). 0: no check.
+    /// refused before any LED fires ([`super::SubmitError::NoSpace`]), and one queued while
+    /// the disk filled fails as `storage` when its turn comes. 0: no check.
     pub min_free_bytes: u64,
     /// Uploads in flight at once (read, decoded, waiting for a worker or solving); one more
     /// is refused with [`super::ReconstructError::Busy`] before its body is read. Each holds at

@@ -103,7 +103,10 @@ pub async fn sweep(scheduler: &Scheduler, policy: &RetentionPolicy) -> usize {
     let mut deleted = 0;
     for id in policy.select(&captures, Timestamp::now()) {
         match scheduler.delete(&id).await {
-            Ok(()) => deleted += 1,
+            Ok(()) => {
+                tracing::info!(%id, "retention: deleted");
+                deleted += 1;
+            }
             Err(e) => tracing::warn!(%id, error = %e, "retention: delete failed"),
         }
     }

@@ -89,6 +89,17 @@ async fn capture_one(sh: &Arc<Shared>, job: Job, slot: OwnedSemaphorePermit) {
         sh.fail(&mut meta, f).await;
         return;
     }
+    // Checked again as it starts: the disk may have filled while it was queued.
+    let storage = sh.storage();
+    if !storage.ok {
+        let e = super::SubmitError::NoSpace {
+            free: storage.free_bytes,
+            reserve: storage.reserve_bytes,
+        };
+        sh.fail(&mut meta, Failure::new(FailureKind::Storage, e.to_string()))
+            .await;
+        return;
+    }
     let started = Instant::now();
     let timeout = sh.options().capture_timeout;
     if let Err(f) = wait_for_rig(sh, &meta, &cancel, started + timeout).await {

@@ -218,13 +218,7 @@ impl Scheduler {
 
     /// Whether the data directory has room for a capture (`min_free_bytes`).
     pub fn storage(&self) -> StorageStatus {
-        let reserve = self.shared.options().min_free_bytes;
-        let free = self.shared.store().free_bytes().ok();
-        StorageStatus {
-            free_bytes: free,
-            reserve_bytes: reserve,
-            ok: reserve == 0 || free.is_some_and(|f| f >= reserve),
-        }
+        self.shared.storage()
     }
 
     /// What the rig is doing.

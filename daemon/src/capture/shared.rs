@@ -14,7 +14,7 @@ use tokio_util::task::TaskTracker;
 
 use super::event::Event;
 use super::options::SchedulerOptions;
-use super::status::{RigState, RigStatus};
+use super::status::{RigState, RigStatus, StorageStatus};
 use super::ticket::{Progress, SubmitError};
 use super::traits::{Reconstructor, Sequencer};
 use crate::record::{CaptureState, Failure, FailureKind};
@@ -117,6 +117,17 @@ impl Shared {
     /// The options the scheduler was started with.
     pub(super) fn options(&self) -> &SchedulerOptions {
         &self.options
+    }
+
+    /// The data directory's room against the reserve.
+    pub(super) fn storage(&self) -> StorageStatus {
+        let reserve = self.options.min_free_bytes;
+        let free = self.store().free_bytes().ok();
+        StorageStatus {
+            free_bytes: free,
+            reserve_bytes: reserve,
+            ok: reserve == 0 || free.is_some_and(|f| f >= reserve),
+        }
     }
 
     /// The event broadcast, for a capture's frames.

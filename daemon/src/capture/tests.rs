@@ -380,6 +380,46 @@ async fn a_full_queue_is_busy_and_frees_up() {
 }
 
 #[tokio::test]
+async fn a_capture_queued_while_the_disk_filled_fails_as_storage_before_the_rig_fires() {
+    let (seq, gate) = FakeSequencer::new()
+        .with_frame_time(Duration::from_millis(1))
+        .gated();
+    // The reserve sits 256 MiB under the free space; a 1 GiB ballast then fills past it.
+    let free = Store::open(tempfile::tempdir().unwrap().path())
+        .unwrap()
+        .0
+        .free_bytes()
+        .unwrap();
+    let opts = SchedulerOptions {
+        min_free_bytes: free.saturating_sub(256 << 20),
+        ..Default::default()
+    };
+    let r = rig(seq, FakeReconstructor::new(), opts);
+    let mut first = r.sched.submit(tagged("a"), Trigger::Http).await.unwrap();
+    let mut rx = first.subscribe();
+    rx.wait_for(|p| p.state == CaptureState::Capturing)
+        .await
+        .unwrap();
+    let mut queued = r.sched.submit(tagged("b"), Trigger::Http).await.unwrap();
+    let ballast = std::fs::File::create(r._dir.path().join("ballast")).unwrap();
+    nix::fcntl::fallocate(
+        std::os::fd::AsRawFd::as_raw_fd(&ballast),
+        nix::fcntl::FallocateFlags::empty(),
+        0,
+        1 << 30,
+    )
+    .unwrap();
+    assert!(!r.sched.storage().ok);
+    gate.add_permits(2);
+    assert_eq!(first.finished().await.state, CaptureState::Done);
+    let p = queued.finished().await;
+    let e = p.error.unwrap();
+    assert_eq!(e.kind, FailureKind::Storage);
+    assert!(e.message.contains("min_free_bytes"), "{}", e.message);
+    assert_eq!(r.seq.calls(), 1, "the rig never fired for it");
+}
+
+#[tokio::test]
 async fn cancelling_queued_and_running_captures() {
     let seq = FakeSequencer::new()
         .with_frame_time(Duration::from_millis(1))
