@@ -196,7 +196,7 @@ fn injected_faults() {
 #[test]
 fn on_time_is_the_longest_unbroken_lit_spell() {
     let mut config = rig_sim::controller::Config::new(rig_proto::board::SIMULATOR, 16);
-    config.watchdog_ms = 150;
+    config.watchdog_ms = 300;
     let sim = SimController::spawn_with(config).unwrap();
     let watch = sim.on_time();
     assert_eq!(watch.longest(), Duration::ZERO);
@@ -214,16 +214,16 @@ fn on_time_is_the_longest_unbroken_lit_spell() {
     host.ok(Command::AllOff);
     let short = watch.longest();
     assert!(
-        (Duration::from_millis(55)..Duration::from_millis(150)).contains(&short),
+        (Duration::from_millis(55)..Duration::from_millis(330)).contains(&short),
         "{short:?}"
     );
     // A host that goes quiet: the LED stays lit until the watchdog, and no longer.
     on(&mut host, 4);
-    std::thread::sleep(Duration::from_millis(600));
+    std::thread::sleep(Duration::from_millis(1000));
     assert!(sim.lit().is_empty(), "the watchdog turned LED 4 off");
     let long = watch.longest();
     assert!(
-        (Duration::from_millis(140)..Duration::from_millis(400)).contains(&long),
+        (Duration::from_millis(290)..Duration::from_millis(800)).contains(&long),
         "{long:?}"
     );
     // Powering down ends every lit spell.

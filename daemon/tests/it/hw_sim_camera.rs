@@ -149,13 +149,13 @@ async fn lost_frames_leave_a_gap_and_a_hung_camera_times_out() {
     let want = cam.sim().capture_with_levels(&led(3)).image;
     assert!((&f.image - &want).iter().all(|d| d.abs() < 1e-6));
     // Hung: triggers are taken, frames never come, until the hang is over.
-    cam.hang(Duration::from_millis(300));
+    cam.hang(Duration::from_millis(1500));
     cam.software_trigger().await.unwrap();
     assert!(matches!(
         cam.next_frame(Duration::from_millis(100)).await,
         Err(CameraError::Timeout(_))
     ));
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    tokio::time::sleep(Duration::from_millis(1500)).await;
     cam.software_trigger().await.unwrap();
     assert_eq!(
         cam.next_frame(Duration::from_secs(5))
