@@ -4,7 +4,8 @@
 # lights, as a user gets it from `rigd reconstruct OBJ --solver S --lights L`.
 #   cargo build --release -p rigd && bash bench/diligent.sh [MODEL.onnx ...]
 # The shipped model is the row "cnn"; each MODEL.onnx (its card beside it) adds rows named
-# after the file. SUBSET=N adds rows for the network on interleaved subsets of N images.
+# after the file. SUBSET=N adds rows for the network on interleaved subsets of N images;
+# FLIPS=1 rows for the network averaged over the eight flips (`--flips`, eight times slower).
 # DiLiGenT is the test set: measure on it, never tune on it. Prints a Markdown table.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -17,9 +18,11 @@ OBJECTS=(ball cat pot1 bear pot2 buddha goblet reading cow harvest)
 # name|rigd arguments
 ROWS=("ls|--solver ls" "robust|--solver robust" "cnn|--solver cnn")
 [ -n "${SUBSET:-}" ] && ROWS+=("cnn subsets $SUBSET|--solver cnn --subset $SUBSET")
+[ -n "${FLIPS:-}" ] && ROWS+=("cnn flips|--solver cnn --flips")
 for m in "$@"; do
   ROWS+=("$(basename "$m" .onnx)|--solver cnn --model $m")
   [ -n "${SUBSET:-}" ] && ROWS+=("$(basename "$m" .onnx) subsets $SUBSET|--solver cnn --model $m --subset $SUBSET")
+  [ -n "${FLIPS:-}" ] && ROWS+=("$(basename "$m" .onnx) flips|--solver cnn --model $m --flips")
 done
 
 printf '| solver (lights) |'; printf ' %s |' "${OBJECTS[@]}"; echo " avg |"

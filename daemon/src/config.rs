@@ -20,6 +20,7 @@
 //! | `workers` | `1` | `RIGD_WORKERS` | `--workers` |
 //! | `model` | none (the shipped model) | `RIGD_MODEL` | `--model` |
 //! | `solver` | `cnn` (`ls`, `robust`) | `RIGD_SOLVER` | `--solver` |
+//! | `cnn_flips` | `false` (average the network over the eight flips of the image: 8x the time) | `RIGD_CNN_FLIPS` | `--cnn-flips` |
 //! | `calibration` | none (simulated rigs: exact) | `RIGD_CALIBRATION` | `--calibration` |
 //! | `mask` | `scene` on simulated cameras, else `auto` (or a PNG path) | `RIGD_MASK` | `--mask` |
 //! | `scene` | `lathe` (any `rig-sim scenes` name, or a scene file) | `RIGD_SCENE` | `--scene` |
@@ -103,6 +104,8 @@ pub struct Config {
     pub model: Option<PathBuf>,
     /// The solver captures use when the request names none.
     pub solver: SolverKind,
+    /// The network's normals averaged over the eight flips and transpositions of the image.
+    pub cnn_flips: bool,
     /// Light calibration (folder or light file); none: exact (simulated rigs only).
     pub calibration: Option<PathBuf>,
     /// Where masks come from; none: `scene` for simulated cameras, else `auto`.
@@ -213,6 +216,10 @@ pub struct ServeArgs {
     /// Default solver: cnn, ls, robust [env: RIGD_SOLVER] [default: cnn]
     #[arg(long, value_name = "SOLVER")]
     pub solver: Option<SolverKind>,
+    /// Average the network over the eight flips and transpositions of the image: more
+    /// accurate, eight times the time [env: RIGD_CNN_FLIPS]
+    #[arg(long)]
+    pub cnn_flips: bool,
     /// Light calibration: a folder with light_directions.txt and light_intensities.txt, or a
     /// .txt/.lp light file [env: RIGD_CALIBRATION] [default: exact on the simulated rig]
     #[arg(long, value_name = "PATH")]
@@ -258,6 +265,7 @@ impl Config {
             workers: 1,
             model: None,
             solver: SolverKind::Cnn,
+            cnn_flips: false,
             calibration: None,
             mask: None,
             gpio: GpioConfig::default(),

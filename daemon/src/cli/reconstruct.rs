@@ -66,6 +66,10 @@ pub struct Args {
     /// was trained on (its card); 0: one pass over all.
     #[arg(long)]
     pub subset: Option<usize>,
+    /// Average the network's normals over the eight flips and transpositions of the image
+    /// (lights and normals turned to match): eight passes per subset, eight times the time.
+    #[arg(long)]
+    pub flips: bool,
     /// Lighting model: auto (near LEDs when DIR has rig_model.json, else distant), distant
     /// (the light files' directions and intensities) or near (the rig model, per pixel).
     #[arg(long, default_value_t = Lighting::Auto)]
@@ -306,6 +310,7 @@ pub fn reconstruct(args: &Args) -> anyhow::Result<Report> {
     }
     options.tile = args.tile;
     options.subset = args.subset;
+    options.flips = args.flips;
     options.executor = args.executor;
     // The network on a server (with its fallback), or a solver in this process.
     enum Run {

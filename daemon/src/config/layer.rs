@@ -112,6 +112,7 @@ pub(super) struct Layer {
     model: Option<PathBuf>,
     #[serde(default, deserialize_with = "values::from_str_any")]
     solver: Option<SolverKind>,
+    cnn_flips: Option<bool>,
     calibration: Option<PathBuf>,
     #[serde(default, deserialize_with = "values::from_str")]
     mask: Option<MaskSpec>,
@@ -173,6 +174,7 @@ impl Layer {
             workers: get(env, "workers", plain::<usize>)?,
             model: get(env, "model", |s| Ok(PathBuf::from(s)))?,
             solver: get(env, "solver", |s| s.parse().map_err(|e| format!("{e}")))?,
+            cnn_flips: get(env, "cnn_flips", plain::<bool>)?,
             calibration: get(env, "calibration", |s| Ok(PathBuf::from(s)))?,
             mask: get(env, "mask", str::parse)?,
             gpio: None,
@@ -205,6 +207,7 @@ impl Layer {
             workers: a.workers,
             model: a.model.clone(),
             solver: a.solver,
+            cnn_flips: a.cnn_flips.then_some(true),
             calibration: a.calibration.clone(),
             mask: a.mask.clone(),
             gpio: None,
@@ -297,6 +300,7 @@ impl Layer {
             workers,
             model,
             solver,
+            cnn_flips,
             calibration,
             mask,
             gpio,
@@ -328,6 +332,7 @@ impl Layer {
         set(&mut cfg.workers, workers);
         set(&mut cfg.model, model.map(Some));
         set(&mut cfg.solver, solver);
+        set(&mut cfg.cnn_flips, cnn_flips);
         set(&mut cfg.calibration, calibration.map(Some));
         set(&mut cfg.mask, mask.map(Some));
         set(&mut cfg.gpio, gpio);

@@ -575,7 +575,7 @@ fn the_remote_table_names_the_server_and_the_environment_gives_its_token() {
 #[test]
 fn the_keys_are_layers_fields_and_the_docs_table_lists_each_once() {
     let keys = layer::keys();
-    assert_eq!(keys.len(), 27, "{keys:?}");
+    assert_eq!(keys.len(), 28, "{keys:?}");
     assert!(keys.contains(&"listen") && keys.contains(&"remote"));
     let doc = include_str!("../config.rs");
     let rows: Vec<&str> = doc
@@ -660,4 +660,18 @@ fn every_keys_variable_and_flag_reach_its_field() {
             "{flag} is not read"
         );
     }
+}
+
+#[test]
+fn cnn_flips_from_file_environment_and_flag() {
+    assert!(!resolve(&[], &[]).unwrap().cnn_flips);
+    let d = tempfile::tempdir().unwrap();
+    let file = write(&d, "rigd.toml", "cnn_flips = true\n");
+    let c = resolve(&[], &[("RIGD_CONFIG", &file)]).unwrap();
+    assert!(c.cnn_flips);
+    let c = resolve(&[], &[("RIGD_CONFIG", &file), ("RIGD_CNN_FLIPS", "false")]).unwrap();
+    assert!(!c.cnn_flips, "the environment wins over the file");
+    assert!(resolve(&["--cnn-flips"], &[]).unwrap().cnn_flips);
+    let e = resolve(&[], &[("RIGD_CNN_FLIPS", "yes please")]).unwrap_err();
+    assert!(e.to_string().contains("RIGD_CNN_FLIPS"), "{e}");
 }

@@ -14,6 +14,7 @@
 use std::sync::Arc;
 
 use anyhow::{Context as _, bail};
+use rig_solve::CnnOptions;
 
 use super::live_rig::LiveRig;
 use super::open::{open_camera, open_gpio, open_serial};
@@ -104,12 +105,16 @@ const REMOTE_PROBE_INTERVAL: std::time::Duration = std::time::Duration::from_sec
 pub async fn backends(config: &Config) -> anyhow::Result<Backends> {
     let model = config.model.clone();
     let solver = config.solver;
+    let cnn = CnnOptions {
+        flips: config.cnn_flips,
+        ..CnnOptions::default()
+    };
     let remote = match &config.remote {
         Some(r) => Some((r.options().context("[remote]")?, r.fallback())),
         None => None,
     };
     let solvers = tokio::task::spawn_blocking(move || {
-        SolverSet::load_with_remote(solver, model.as_deref(), remote)
+        SolverSet::load_with_remote(solver, model.as_deref(), remote, &cnn)
     })
     .await?
     .context("loading the solvers")?;

@@ -39,6 +39,8 @@ struct ModelInfo {
     profile: Option<String>,
     parameters: Option<u64>,
     validation_deg: Option<f64>,
+    /// Whether the normals are averaged over the eight flips.
+    flips: bool,
     /// Where the local network runs (`tract, N threads`).
     runs_on: String,
 }
@@ -47,19 +49,21 @@ impl SolverSet {
     /// Loads the model (`model`, else the one embedded in the binary) and orders the solvers
     /// with `default` first. A model that fails its checks is an error, never a fallback.
     pub fn load(default: SolverKind, model: Option<&Path>) -> anyhow::Result<SolverSet> {
-        Self::load_with_remote(default, model, None)
+        Self::load_with_remote(default, model, None, &CnnOptions::default())
     }
 
     /// As [`load`](Self::load), with `cnn` on the inference server of `remote` when given:
     /// the local model's card says what the server must serve, and the server's metadata is
     /// checked now. A server that serves another graph is an error; one that does not answer
     /// yet is logged, and checked again by the next probe or before its first request.
+    /// `cnn` says how the network runs (subsets, flips), here or on the server.
     pub fn load_with_remote(
         default: SolverKind,
         model: Option<&Path>,
         remote: Option<(RemoteOptions, Fallback)>,
+        cnn: &CnnOptions,
     ) -> anyhow::Result<SolverSet> {
-        let local = rig_solve::load_cnn(model, &CnnOptions::default())?.map(Arc::new);
+        let local = rig_solve::load_cnn(model, cnn)?.map(Arc::new);
         let mut warnings = Vec::new();
         let info = local.as_ref().map(|c| {
             let info = ModelInfo {
@@ -68,6 +72,7 @@ impl SolverSet {
                 profile: c.card().profile.clone(),
                 parameters: c.card().parameters,
                 validation_deg: c.card().validation["mean_angular_error_deg"].as_f64(),
+                flips: cnn.flips,
                 runs_on: c.runs_on(),
             };
             if c.card().is_untrained() {
@@ -82,7 +87,7 @@ impl SolverSet {
                  configure `model` (the ONNX file the server serves, its card beside it)"
             ),
             (Some((options, fallback)), Some(local)) => {
-                let r = RemoteCnn::new(local.clone(), options, CnnOptions::default(), fallback)?;
+                let r = RemoteCnn::new(local.clone(), options, cnn.clone(), fallback)?;
                 match r.network().check() {
                     Ok(meta) => tracing::info!(
                         server = %r.network().options().url,
@@ -173,6 +178,7 @@ impl SolverSet {
                     c.details
                         .insert("validation_mean_deg".into(), format!("{v:.2}"));
                 }
+                c.details.insert("cnn_flips".into(), m.flips.to_string());
             }
             None => c.description = "no model: classical solvers only".into(),
         }
@@ -345,6 +351,33 @@ mod tests {
             assert_eq!(set.solvers()[0], SolverKind::Ls);
             assert!(!set.warnings().is_empty());
         }
+    }
+
+    /// `cnn_flips` reaches the network: the component says so, and the normals are those of
+    /// the averaged network, not the plain one.
+    #[test]
+    fn flips_reach_the_network() {
+        if rig_solve::cnn::EMBEDDED.is_none() {
+            return;
+        }
+        let flips = CnnOptions {
+            flips: true,
+            ..CnnOptions::default()
+        };
+        let averaged = SolverSet::load_with_remote(SolverKind::Cnn, None, None, &flips).unwrap();
+        let plain = SolverSet::load(SolverKind::Cnn, None).unwrap();
+        assert_eq!(averaged.component().details["cnn_flips"], "true");
+        assert_eq!(plain.component().details["cnn_flips"], "false");
+        let stack = sphere_stack();
+        let a = averaged.reconstruct(&stack, None).unwrap();
+        let p = plain.reconstruct(&stack, None).unwrap();
+        let d = (&a.normals - &p.normals)
+            .mapv(f32::abs)
+            .fold(0.0f32, |m, &v| m.max(v));
+        assert!(
+            d > 1e-3,
+            "the averaged normals equal the plain ones (max difference {d})"
+        );
     }
 
     #[test]

@@ -314,9 +314,14 @@ fn a_wrong_model_is_refused_at_start_and_a_missing_one_shows_as_down() {
     // A graph of the first contract (one light direction per frame) where the card is /2.
     let server = Server::start(&python, &data.join("tiny.onnx"), &[]);
     let o = options(&server.url, Duration::from_secs(10), Encoding::Binary);
-    let e = SolverSet::load_with_remote(SolverKind::Cnn, None, Some((o, Fallback::None)))
-        .err()
-        .expect("a v1 graph behind a v2 card");
+    let e = SolverSet::load_with_remote(
+        SolverKind::Cnn,
+        None,
+        Some((o, Fallback::None)),
+        &Default::default(),
+    )
+    .err()
+    .expect("a v1 graph behind a v2 card");
     let e = format!("{e:#}");
     assert!(
         e.contains("does not fit") && e.contains("mtpscnn-onnx/1"),
@@ -326,16 +331,26 @@ fn a_wrong_model_is_refused_at_start_and_a_missing_one_shows_as_down() {
     // An output named `normal`: the contract's names are checked too.
     let server = Server::start(&python, &data.join("output_named_normal.onnx"), &[]);
     let o = options(&server.url, Duration::from_secs(10), Encoding::Binary);
-    let e = SolverSet::load_with_remote(SolverKind::Cnn, None, Some((o, Fallback::None)))
-        .err()
-        .expect("an output named normal");
+    let e = SolverSet::load_with_remote(
+        SolverKind::Cnn,
+        None,
+        Some((o, Fallback::None)),
+        &Default::default(),
+    )
+    .err()
+    .expect("an output named normal");
     assert!(format!("{e:#}").contains("\"normals\""), "{e:#}");
     // A model name the server does not have: the daemon starts (the server may be loading
     // it), logs it, and is not ready while nothing can stand in.
     let mut o = options(&server.url, Duration::from_secs(10), Encoding::Binary);
     o.model = "other".into();
-    let set =
-        SolverSet::load_with_remote(SolverKind::Cnn, None, Some((o, Fallback::None))).unwrap();
+    let set = SolverSet::load_with_remote(
+        SolverKind::Cnn,
+        None,
+        Some((o, Fallback::None)),
+        &Default::default(),
+    )
+    .unwrap();
     let c = set.component();
     assert!(!c.up, "{c:?}");
     assert_eq!(c.details["remote"], "down");

@@ -53,6 +53,7 @@ pub(crate) fn args(dir: &Path, out: &Path, solver: SolverKind, subset: Option<us
         tile: None,
         executor: rig_solve::CnnExecutor::Auto,
         subset,
+        flips: false,
         lighting: Lighting::Auto,
         max_rounds: 8,
         depth_from: None,
@@ -114,6 +115,30 @@ fn offline_and_daemon_give_the_same_normals() {
     let daemon = set.reconstruct(&stack, None).unwrap();
     let d = max_diff(&one_pass, &daemon.normals);
     assert!(d > 1e-3, "one pass and subsets agree to {d}");
+}
+
+/// `rigd reconstruct --flips` and `rigd serve` with `cnn_flips` run the same averaged
+/// network, and it is another answer than the plain one.
+#[test]
+fn flips_offline_and_in_the_daemon_agree() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("sphere");
+    render(&dir, "sphere", "dense96", 40);
+    let mut a = args(&dir, &tmp.path().join("flips"), SolverKind::Cnn, None);
+    a.flips = true;
+    let flipped = npy::read_normals(&reconstruct(&a).unwrap().normal_npy).unwrap();
+    let options = rig_solve::CnnOptions {
+        flips: true,
+        ..Default::default()
+    };
+    let set = SolverSet::load_with_remote(SolverKind::Cnn, None, None, &options).unwrap();
+    let stack = rig_diligent::read_folder(&dir).unwrap();
+    let daemon = set.reconstruct(&stack, None).unwrap();
+    let d = max_diff(&flipped, &daemon.normals);
+    assert!(d < 1e-6, "offline and daemon flips differ by {d}");
+    let plain = offline(&dir, &tmp.path().join("plain"), SolverKind::Cnn, None);
+    let d = max_diff(&plain, &flipped);
+    assert!(d > 1e-3, "the flips change nothing ({d})");
 }
 
 #[test]

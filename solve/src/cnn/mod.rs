@@ -4,6 +4,7 @@
 //! # Layout
 //! - [`card`]: the model card and its checks.
 //! - [`evaluate`]: [`Evaluate`], where the network runs (here, or an inference server).
+//! - [`flips`]: the eight flips and transpositions that test-time averaging runs.
 //! - [`network`]: the ONNX graph's contract check, the plan cache, running on every core.
 //! - [`native`]: the native executor of the MT-PS-CNN family (the default where it applies).
 //! - [`tiles`]: equal overlapping tiles that join without seams.
@@ -11,6 +12,7 @@
 
 pub mod card;
 pub mod evaluate;
+pub mod flips;
 pub mod native;
 pub mod network;
 pub mod tiles;
@@ -23,10 +25,11 @@ use rig_diligent::{NormalMap, RigModel, Stack};
 
 use self::card::{Contract, ModelCard};
 pub use self::evaluate::Evaluate;
+use self::flips::Flip;
 use self::native::Native;
 use self::network::Network;
 use super::error::{Result, SolveError};
-use super::preprocess::{Prepared, Rect, rms_normalise};
+use super::preprocess::{Prepared, Rect, canonical_order, rms_normalise};
 use super::{Solver, nearfield};
 
 /// Region sizes are rounded up to a multiple of this (where the frame allows) so that
@@ -73,6 +76,9 @@ pub struct CnnOptions {
     /// ([`ModelCard::trained_images`]; one pass when the card does not say); `Some(0)`: one
     /// pass over all.
     pub subset: Option<usize>,
+    /// Average over the eight flips and transpositions of the image (each subset's pass run
+    /// eight times, lights and normals turned to match): eight times the work.
+    pub flips: bool,
     /// Which executor runs a local model.
     pub executor: CnnExecutor,
 }
@@ -108,6 +114,7 @@ impl Default for CnnOptions {
             tile: None,
             memory_mb: 2048,
             subset: None,
+            flips: false,
             executor: CnnExecutor::Auto,
         }
     }
@@ -364,7 +371,7 @@ impl Cnn {
                 d[p.order[j]][[r.y0 + y, r.x0 + x, c]]
             })
         });
-        if parts == 1 {
+        if parts == 1 && !self.options.flips {
             let mut images = std::mem::replace(&mut p.images, Array4::zeros((0, 0, 0, 0)));
             rms_normalise(&mut images);
             let lights = match maps {
@@ -375,20 +382,27 @@ impl Cnn {
             return Ok((p.uncrop(&crop), stats));
         }
         // Interleaved subsets of the canonical order (frames j, j + parts, ...), each
-        // normalised by itself as `rms-v1` asks, normals averaged.
+        // normalised by itself as `rms-v1` asks, each run under every flip asked for,
+        // normals averaged.
+        let flips: &[Flip] = if self.options.flips {
+            &Flip::ALL
+        } else {
+            &Flip::ALL[..1]
+        };
         let mut sum = Array3::<f32>::zeros((p.mask.nrows(), p.mask.ncols(), 3));
         let mut stats = None;
         for part in 0..parts {
             let idx: Vec<usize> = (part..q).step_by(parts).collect();
             let mut images = p.images.select(Axis(0), &idx);
             rms_normalise(&mut images);
-            let lights = match &maps {
-                Some(m) => PassLights::Pixels(m.select(Axis(0), &idx)),
-                None => PassLights::Frames(idx.iter().map(|&i| p.lights[i]).collect()),
-            };
-            let (n, s) = self.pass(images, &lights, &p.mask, p.region)?;
-            sum += &n;
-            stats = Some(s);
+            let nominal: Vec<[f32; 3]> = idx.iter().map(|&i| p.lights[i]).collect();
+            let maps = maps.as_ref().map(|m| m.select(Axis(0), &idx));
+            for &flip in flips {
+                let (n, s) = self.flipped_pass(flip, &images, &nominal, maps.as_ref(), &p)?;
+                sum += &n;
+                // The identity's pass (the first) says how the frame was tiled.
+                stats.get_or_insert(s);
+            }
         }
         for mut v in sum.lanes_mut(Axis(2)) {
             let len = v.iter().map(|x| x * x).sum::<f32>().sqrt();
@@ -397,6 +411,45 @@ impl Cnn {
             }
         }
         Ok((p.uncrop(&sum), stats.expect("parts >= 1")))
+    }
+
+    /// One pass over normalised `images` (canonical order, `nominal` their directions,
+    /// `maps` the per-pixel ones when given) turned by `flip`, its normals turned back. The
+    /// flipped lights are put in their own canonical order: a mirror reverses the azimuths.
+    fn flipped_pass(
+        &self,
+        flip: Flip,
+        images: &Array4<f32>,
+        nominal: &[[f32; 3]],
+        maps: Option<&Array4<f32>>,
+        p: &Prepared,
+    ) -> Result<(Array3<f32>, PassStats)> {
+        let turned: Vec<[f32; 3]> = nominal.iter().map(|&l| flip.vector(l)).collect();
+        let order = canonical_order(&turned);
+        let images = flip.images(images.select(Axis(0), &order).view());
+        let lights = match maps {
+            Some(m) => {
+                let mut m = flip.images(m.select(Axis(0), &order).view());
+                if !flip.is_identity() {
+                    for mut frame in m.outer_iter_mut() {
+                        for y in 0..frame.shape()[1] {
+                            for x in 0..frame.shape()[2] {
+                                let v = [frame[[0, y, x]], frame[[1, y, x]], frame[[2, y, x]]];
+                                let [a, b, c] = flip.vector(v);
+                                frame[[0, y, x]] = a;
+                                frame[[1, y, x]] = b;
+                                frame[[2, y, x]] = c;
+                            }
+                        }
+                    }
+                }
+                PassLights::Pixels(m)
+            }
+            None => PassLights::Frames(order.iter().map(|&i| turned[i]).collect()),
+        };
+        let mask = flip.mask(p.mask.view());
+        let (n, stats) = self.pass(images, &lights, &mask, p.region)?;
+        Ok((flip.unflip_normals(n.view()), stats))
     }
 
     /// One network pass over normalised `images` (Q x 3 x h x w) of `region`, tiled.

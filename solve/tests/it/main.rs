@@ -4,6 +4,7 @@ mod classical_ball;
 mod cnn_accuracy;
 mod cnn_ball;
 mod cnn_contract;
+mod cnn_flips;
 mod cnn_native;
 mod cnn_v2;
 mod diligent_objects;
