@@ -5,14 +5,11 @@
 
 use ndarray::{Array2, Array3};
 use rig_diligent::{ErrorStats, Stack};
-use rig_sim::lightset::LightSet;
-use rig_sim::render::{RenderOptions, Sensor};
-use rig_sim::render_cmd::{self, RenderJob, RenderOutput};
 use rig_sim::scenes::SceneFile;
 use rig_solve::cnn::flips::Flip;
 use rig_solve::{self as solve, Cnn, CnnOptions, LightSelection, Solver, nearfield};
 
-use crate::support::{ball, render_rig16};
+use crate::support::{ball, render_rig16, render_under};
 
 fn cnn(flips: bool) -> Cnn {
     let options = CnnOptions {
@@ -184,24 +181,11 @@ fn errors(stack: &Stack, gt: &Array3<f32>, lights: &LightSelection) -> (f64, f64
     (e(false), e(true))
 }
 
-/// `scene` at `size` pixels under the 96 distant lights of `dense96`, orthographic.
-fn render_distant(scene: &str, size: usize) -> RenderOutput {
-    render_cmd::render(&RenderJob {
-        world: SceneFile::load(scene).unwrap().build().unwrap(),
-        lights: LightSet::load("dense96").unwrap(),
-        size,
-        sensor: Sensor::preset("mv12").unwrap(),
-        exposure_s: 0.01,
-        seed: 7,
-        options: RenderOptions::default(),
-        camera: Default::default(),
-    })
-}
-
 #[test]
 fn the_average_on_renders() {
     for scene in ["blobby", "sphere"] {
-        let out = render_distant(scene, 64);
+        // The 96 distant lights of `dense96`.
+        let out = render_under(&SceneFile::load(scene).unwrap(), "dense96", 64);
         for lights in [LightSelection::Spread(16), LightSelection::All] {
             let (plain, averaged) = errors(&out.stack, &out.normals, &lights);
             eprintln!("{scene}, {lights} distant lights: plain {plain:.3}, flips {averaged:.3}");

@@ -25,9 +25,15 @@ pub fn ball() -> Option<&'static (Stack, NormalMap)> {
 /// `scene` rendered under rig16's near LEDs at `size` pixels (mv12 sensor, 10 ms, seed 7:
 /// the bench's settings), with its truth.
 pub fn render_rig16(scene: &SceneFile, size: usize) -> RenderOutput {
+    render_under(scene, "rig16", size)
+}
+
+/// `scene` rendered under `lights` (a `LightSet::load` name) through the orthographic camera,
+/// otherwise as [`render_rig16`].
+pub fn render_under(scene: &SceneFile, lights: &str, size: usize) -> RenderOutput {
     render_cmd::render(&RenderJob {
         world: scene.build().unwrap(),
-        lights: LightSet::load("rig16").unwrap(),
+        lights: LightSet::load(lights).unwrap(),
         size,
         sensor: Sensor::preset("mv12").unwrap(),
         exposure_s: 0.01,
