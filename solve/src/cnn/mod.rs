@@ -384,11 +384,6 @@ impl Cnn {
         // Interleaved subsets of the canonical order (frames j, j + parts, ...), each
         // normalised by itself as `rms-v1` asks, each run under every flip asked for,
         // normals averaged.
-        let flips: &[Flip] = if self.options.flips {
-            &Flip::ALL
-        } else {
-            &Flip::ALL[..1]
-        };
         let mut sum = Array3::<f32>::zeros((p.mask.nrows(), p.mask.ncols(), 3));
         let mut stats = None;
         for part in 0..parts {
@@ -397,7 +392,18 @@ impl Cnn {
             rms_normalise(&mut images);
             let nominal: Vec<[f32; 3]> = idx.iter().map(|&i| p.lights[i]).collect();
             let maps = maps.as_ref().map(|m| m.select(Axis(0), &idx));
-            for &flip in flips {
+            if !self.options.flips {
+                // The subset as it is: no copies beyond its own.
+                let lights = match maps {
+                    Some(m) => PassLights::Pixels(m),
+                    None => PassLights::Frames(nominal),
+                };
+                let (n, s) = self.pass(images, &lights, &p.mask, p.region)?;
+                sum += &n;
+                stats.get_or_insert(s);
+                continue;
+            }
+            for flip in Flip::ALL {
                 let (n, s) = self.flipped_pass(flip, &images, &nominal, maps.as_ref(), &p)?;
                 sum += &n;
                 // The identity's pass (the first) says how the frame was tiled.
@@ -430,18 +436,10 @@ impl Cnn {
         let lights = match maps {
             Some(m) => {
                 let mut m = flip.images(m.select(Axis(0), &order).view());
-                if !flip.is_identity() {
-                    for mut frame in m.outer_iter_mut() {
-                        for y in 0..frame.shape()[1] {
-                            for x in 0..frame.shape()[2] {
-                                let v = [frame[[0, y, x]], frame[[1, y, x]], frame[[2, y, x]]];
-                                let [a, b, c] = flip.vector(v);
-                                frame[[0, y, x]] = a;
-                                frame[[1, y, x]] = b;
-                                frame[[2, y, x]] = c;
-                            }
-                        }
-                    }
+                // Every pixel's direction (axis 1 of Q x 3 x h x w) turned with the image.
+                for mut v in m.lanes_mut(Axis(1)) {
+                    let [a, b, c] = flip.vector([v[0], v[1], v[2]]);
+                    (v[0], v[1], v[2]) = (a, b, c);
                 }
                 PassLights::Pixels(m)
             }
